@@ -1,0 +1,44 @@
+# Two commands do everything on a fresh Debian 12 machine (run as root, or with sudo):
+#   make demo   set up, then run the main job on a built-in default
+#   make test   set up, then run the test suite
+# Both are idempotent: the set-up is skipped when nothing changed.
+
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+APT_PKGS := libsuitesparse-dev libopenblas0-pthread
+
+.PHONY: setup demo test validate bench clean system-packages
+
+setup: $(STAMP)
+
+system-packages:
+	@if ! dpkg -s $(APT_PKGS) >/dev/null 2>&1; then \
+	  echo "installing system packages: $(APT_PKGS)"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(APT_PKGS); \
+	fi
+
+$(STAMP): pyproject.toml | system-packages
+	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
+	$(BIN)/python -m pip install -q -e '.[test,cholmod]' || \
+	  { echo "scikit-sparse did not build: installing without CHOLMOD (SciPy fallback)"; \
+	    $(BIN)/python -m pip install -q -e '.[test]'; }
+	@touch $(STAMP)
+
+demo: setup
+	$(BIN)/quasistatic demo
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+validate: setup
+	$(BIN)/python -m pytest -q -m slow
+
+bench: setup
+	$(BIN)/python benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

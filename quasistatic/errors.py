@@ -1,0 +1,57 @@
+"""Exceptions raised by quasistatic.
+
+Every error the library raises on purpose derives from :class:`QuasistaticError`, so a
+caller (and the CLI, which turns them into a one-line message and exit code 2) can tell
+a bad input or an ill-posed problem from a bug.
+"""
+
+from __future__ import annotations
+
+
+class QuasistaticError(Exception):
+    """Base class of all errors raised on purpose by quasistatic."""
+
+
+class InputError(QuasistaticError, ValueError):
+    """Invalid input data: wrong shape, NaN, negative radius, inconsistent box..."""
+
+
+class FileFormatError(QuasistaticError, ValueError):
+    """A file that cannot be read: truncated, foreign, corrupt or of a newer schema.
+
+    The message names the file (and the line or dataset where known).
+    """
+
+
+class StiffnessError(QuasistaticError, ArithmeticError):
+    """The reduced stiffness matrix cannot be factorized as expected."""
+
+
+class SingularStiffnessError(StiffnessError):
+    """The reduced stiffness matrix is singular: a floppy mode remains.
+
+    Attributes
+    ----------
+    particles : list of int
+        Grains involved in the failed pivot, when known.
+    """
+
+    def __init__(self, message: str, particles=()):
+        super().__init__(message)
+        self.particles = list(particles)
+
+
+class IndefiniteStiffnessError(StiffnessError):
+    """The reduced stiffness matrix has a negative direction: the equilibrium is unstable."""
+
+    def __init__(self, message: str, particles=()):
+        super().__init__(message)
+        self.particles = list(particles)
+
+
+class EquilibriumError(QuasistaticError):
+    """The packing is too far from mechanical equilibrium for the requested analysis."""
+
+
+class ConvergenceError(QuasistaticError):
+    """An iterative procedure (MD equilibration, iterative solve) did not converge."""
