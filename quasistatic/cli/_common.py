@@ -1,0 +1,47 @@
+"""Helpers shared by the subcommands: reading packings, printing tables and JSON."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import InputError
+from ..io import dumps, is_quasistatic_file, load
+from ..laws import parse_law
+from ..packing import Packing
+
+
+def read_any(path, *, fmt: str | None = None, index: int | None = None, **options) -> Packing:
+    """A packing from a quasistatic HDF5 file, or from any format the loaders read."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if fmt in (None, "quasistatic", "h5") and is_quasistatic_file(path):
+        return load(path, index)
+    try:
+        import loaders
+    except ImportError:  # pragma: no cover - loaders ship with the package
+        return load(path, index)
+    return loaders.read(path, format=fmt, **options)
+
+
+def add_law_option(parser, help_default: str = "the law stored in the file") -> None:
+    parser.add_argument(
+        "--law", type=parse_law, default=None, metavar="LAW",
+        help=f"contact law, e.g. hertz-mindlin:E=70e9,nu=0.3,mu=0.3 or linear:kn=1e3,kt=0,mu=0 (default: {help_default})",
+    )
+
+
+def print_json(obj) -> None:
+    sys.stdout.write(json.dumps(json.loads(dumps(obj)), indent=2) + "\n")
+
+
+def table(rows, headers) -> str:
+    """Plain-text table with right-aligned columns."""
+    rows = [[str(c) for c in r] for r in rows]
+    widths = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h) for k, h in enumerate(headers)]
+    line = "  ".join(h.rjust(w) for h, w in zip(headers, widths))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join(out)

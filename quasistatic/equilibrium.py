@@ -1,0 +1,87 @@
+"""Mechanical equilibrium of a packing: net forces and torques on grains, contact stress.
+
+Forces and torques are recomputed from the contacts (their normal and tangential forces),
+independently of whatever code made the packing.  Lever arms are R − h/2 (the contact
+point sits mid-overlap), as in the stiffness matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .backbone import rattlers
+from .contacts import Contacts, find_contacts
+from .laws import is_frictionless
+from .packing import Packing
+
+
+def grain_forces(contacts: Contacts, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Net contact force (N, 3) in N and torque (N, 3) in N·m on every grain."""
+    n = radii.shape[0]
+    f = contacts.force_vectors()  # by i on j
+    t = contacts.tangential_force
+    li, lj = contacts.lever_arms(radii)
+    nt = np.cross(contacts.normal, t)
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    for a in range(3):
+        force[:, a] = np.bincount(contacts.j, f[:, a], n) - np.bincount(contacts.i, f[:, a], n)
+        torque[:, a] = -np.bincount(contacts.i, li * nt[:, a], n) - np.bincount(contacts.j, lj * nt[:, a], n)
+    return force, torque
+
+
+def contact_stress(contacts: Contacts, volume: float) -> np.ndarray:
+    """Love–Weber stress (3, 3) in Pa, compression positive: σ = (1/V) Σ_c f_c ⊗ l_c."""
+    return contacts.force_vectors().T @ contacts.branch / volume
+
+
+@dataclass(frozen=True)
+class EquilibriumReport:
+    """How far a packing is from equilibrium (non-rattler grains only).
+
+    force_residual: max |ΣF| / ⟨F_N⟩; torque_residual: max |ΣΓ| / (⟨F_N⟩ ⟨d⟩);
+    stress (3, 3) Pa; pressure = tr σ / 3 (Pa); n_contacts; rattler_fraction.
+    """
+
+    force_residual: float
+    torque_residual: float
+    mean_normal_force: float
+    pressure: float
+    stress: tuple
+    n_contacts: int
+    rattler_fraction: float
+
+    def is_equilibrium(self, tolerance: float = 1e-4) -> bool:
+        return self.force_residual <= tolerance and self.torque_residual <= tolerance
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def __str__(self) -> str:
+        return (
+            f"max net force / <F_N> = {self.force_residual:.2e}, max net torque / (<F_N> d) = "
+            f"{self.torque_residual:.2e}, P = {self.pressure:.6g} Pa"
+        )
+
+
+def equilibrium_report(packing: Packing, contacts: Contacts | None = None) -> EquilibriumReport:
+    """Residual forces and torques of ``packing`` relative to the mean normal force."""
+    contacts = find_contacts(packing) if contacts is None else contacts
+    fr = is_frictionless(packing.material.law)
+    ratt = rattlers(contacts, packing.n, fr)
+    force, torque = grain_forces(contacts, packing.radii)
+    fmean = float(contacts.normal_force.mean()) if len(contacts) else 0.0
+    dmean = 2.0 * float(packing.radii.mean())
+    active = ~ratt
+    if fmean > 0 and active.any():
+        fres = float(np.linalg.norm(force[active], axis=1).max() / fmean)
+        tres = float(np.linalg.norm(torque[active], axis=1).max() / (fmean * dmean))
+    else:
+        fres = tres = float("inf") if len(contacts) == 0 else 0.0
+    sigma = contact_stress(contacts, packing.box.volume)
+    return EquilibriumReport(
+        fres, tres, fmean, float(np.trace(sigma) / 3.0), tuple(map(tuple, sigma)), len(contacts),
+        float(ratt.mean()),
+    )
