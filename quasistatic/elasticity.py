@@ -1,0 +1,231 @@
+"""Elastic moduli and wave speeds of an equilibrated packing (the static method).
+
+``elastic_tensor(packing)`` assembles the stiffness matrix, removes the trivial modes,
+solves for the non-affine relaxation under the six unit strains and returns the tangent
+tensor C (6×6 Voigt, Pa: Cauchy stress increment, compression positive, against the
+engineering small strain of the cell, contraction positive) with its affine part and
+non-affine correction, the isotropic (Voigt-average) B and G, the Reuss and Hill
+averages, the wave speeds with ρ = Φ ρ_s, and the coordination data.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .assembly import assemble
+from .backbone import coordination_backbone
+from .contacts import Contacts, find_contacts
+from .errors import InputError
+from .laws import Law, is_frictionless
+from .linalg import backend_versions
+from .packing import Packing
+from .reduction import reduce_dofs, reduced_solver
+
+
+# -- tensor utilities ----------------------------------------------------------------
+def isotropic_projection(c: np.ndarray) -> tuple[float, float]:
+    """(B, G) of the isotropic tensor nearest to C (6×6 Voigt) — the Voigt average."""
+    c = 0.5 * (np.asarray(c) + np.asarray(c).T)
+    a = c[0, 0] + c[1, 1] + c[2, 2]
+    b = c[0, 1] + c[0, 2] + c[1, 2]
+    s = c[3, 3] + c[4, 4] + c[5, 5]
+    return float((a + 2 * b) / 9.0), float((a - b + 3 * s) / 15.0)
+
+
+def reuss_average(c: np.ndarray) -> tuple[float, float]:
+    """(B_R, G_R): Reuss (uniform stress) averages from the compliance S = C⁻¹."""
+    c = 0.5 * (np.asarray(c) + np.asarray(c).T)
+    try:
+        s = np.linalg.inv(c)
+    except np.linalg.LinAlgError:
+        return 0.0, 0.0
+    a = s[0, 0] + s[1, 1] + s[2, 2]
+    b = s[0, 1] + s[0, 2] + s[1, 2]
+    t = s[3, 3] + s[4, 4] + s[5, 5]
+    return float(1.0 / (a + 2 * b)), float(15.0 / (4 * a - 4 * b + 3 * t))
+
+
+def voigt_to_tensor(c: np.ndarray) -> np.ndarray:
+    """C_ijkl (3,3,3,3) from the 6×6 Voigt matrix (engineering strains)."""
+    idx = {(0, 0): 0, (1, 1): 1, (2, 2): 2, (1, 2): 3, (2, 1): 3, (0, 2): 4, (2, 0): 4, (0, 1): 5, (1, 0): 5}
+    t = np.empty((3, 3, 3, 3))
+    for (i, j), a in idx.items():
+        for (k, l), b in idx.items():
+            t[i, j, k, l] = c[a, b]
+    return t
+
+
+def tensor_to_voigt(t: np.ndarray) -> np.ndarray:
+    pairs = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+    return np.array([[t[i, j, k, l] for (k, l) in pairs] for (i, j) in pairs])
+
+
+def rotate_voigt(c: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """Voigt matrix of C rotated by the orthogonal ``rotation`` (3, 3): C'_ijkl = R_ia R_jb R_kc R_ld C_abcd."""
+    t = voigt_to_tensor(c)
+    r = np.asarray(rotation)
+    return tensor_to_voigt(np.einsum("ia,jb,kc,ld,abcd->ijkl", r, r, r, r, t))
+
+
+def christoffel_speeds(c: np.ndarray, density: float, direction) -> tuple[float, float, float]:
+    """Phase speeds (m/s) along ``direction``: the quasi-P speed and the two quasi-S speeds.
+
+    Eigenvalues of the Christoffel matrix Γ_ik = C_ijkl n_j n_l, ρ v² = λ.
+    """
+    n = np.asarray(direction, dtype=float)
+    norm = np.linalg.norm(n)
+    if n.shape != (3,) or not norm > 0:
+        raise InputError(f"direction must be a non-zero 3-vector, got {direction!r}")
+    n = n / norm
+    t = voigt_to_tensor(0.5 * (c + np.asarray(c).T))
+    gamma = np.einsum("ijkl,j,l->ik", t, n, n)
+    lam = np.linalg.eigvalsh(0.5 * (gamma + gamma.T))
+    v = np.sqrt(np.clip(lam, 0.0, None) / density)
+    return float(v[2]), float(v[1]), float(v[0])
+
+
+def wave_speeds(bulk: float, shear: float, density: float) -> tuple[float, float]:
+    """Isotropic V_P = √((B + 4G/3)/ρ), V_S = √(G/ρ), m/s."""
+    return float(np.sqrt(max(bulk + 4.0 * shear / 3.0, 0.0) / density)), float(np.sqrt(max(shear, 0.0) / density))
+
+
+# -- results -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ElasticResult:
+    """Tangent elastic properties of a packing.  Moduli in Pa, speeds in m/s."""
+
+    voigt: np.ndarray
+    affine: np.ndarray
+    nonaffine: np.ndarray
+    bulk_modulus: float
+    shear_modulus: float
+    bulk_reuss: float
+    shear_reuss: float
+    bulk_affine: float
+    shear_affine: float
+    wave_speed_p: float
+    wave_speed_s: float
+    density: float
+    packing_fraction: float
+    pressure: float
+    coordination: float
+    coordination_backbone: float
+    rattler_fraction: float
+    n_particles: int
+    n_contacts: int
+    n_sliding: int
+    prestress: bool
+    prestress_ratio: float
+    asymmetry: float
+    solver: dict = field(default_factory=dict)
+
+    @property
+    def bulk_hill(self) -> float:
+        return 0.5 * (self.bulk_modulus + self.bulk_reuss)
+
+    @property
+    def shear_hill(self) -> float:
+        return 0.5 * (self.shear_modulus + self.shear_reuss)
+
+    @property
+    def poisson_ratio(self) -> float:
+        b, g = self.bulk_modulus, self.shear_modulus
+        return float((3 * b - 2 * g) / (2 * (3 * b + g)))
+
+    @property
+    def young_modulus(self) -> float:
+        b, g = self.bulk_modulus, self.shear_modulus
+        return float(9 * b * g / (3 * b + g))
+
+    def speeds(self, direction) -> tuple[float, float, float]:
+        """(V_P, V_S1, V_S2) along ``direction`` from the Christoffel equation, m/s."""
+        return christoffel_speeds(self.voigt, self.density, direction)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k in ("voigt", "affine", "nonaffine"):
+            d[k] = np.asarray(d[k]).tolist()
+        d.update(bulk_hill=self.bulk_hill, shear_hill=self.shear_hill, poisson_ratio=self.poisson_ratio,
+                 young_modulus=self.young_modulus)
+        return d
+
+    def __repr__(self) -> str:
+        return (
+            f"ElasticResult(B={self.bulk_modulus:.4g} Pa, G={self.shear_modulus:.4g} Pa, "
+            f"V_P={self.wave_speed_p:.4g} m/s, V_S={self.wave_speed_s:.4g} m/s, "
+            f"phi={self.packing_fraction:.4f}, z*={self.coordination_backbone:.3f}, n={self.n_particles})"
+        )
+
+
+def elastic_tensor(
+    packing: Packing,
+    *,
+    law: Law | None = None,
+    contacts: Contacts | None = None,
+    prestress: bool = True,
+    sliding: str = "elastic",
+    method: str = "auto",
+    ordering: str = "default",
+) -> ElasticResult:
+    """Tangent elastic tensor of ``packing`` and everything derived from it.
+
+    Parameters
+    ----------
+    law : overrides the packing's contact law (e.g. a frictionless one).
+    prestress : include the geometric terms of the carried forces (default) or not.
+    sliding : "elastic" (contacts at the Coulomb limit keep K_T, default) or "free" (K_T = 0 there).
+    method, ordering : linear solver backend and fill-reducing ordering (quasistatic.linalg).
+    """
+    timings = {}
+    t0 = time.perf_counter()
+    law = packing.material.law if law is None else law
+    contacts = find_contacts(packing, law) if contacts is None else contacts
+    timings["contacts"] = time.perf_counter() - t0
+    if len(contacts) == 0:
+        raise InputError("packing has no contacts: nothing carries stress (is it compressed? check the radii)")
+    frictionless = is_frictionless(law)
+    t0 = time.perf_counter()
+    system = assemble(packing, contacts, law=law, prestress=prestress, sliding=sliding)
+    timings["assembly"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    red = reduce_dofs(packing, contacts, system, frictionless)
+    solver = reduced_solver(system, red, method=method, ordering=ordering, packing=packing)
+    timings["factorization"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    x = solver.solve(system.xi, system.xi_scale)  # (ndof, 6)
+    c_na = system.stress_coupling @ x / system.volume
+    timings["solve"] = time.perf_counter() - t0
+    c_aff = system.affine
+    c = c_aff + c_na
+    b, g = isotropic_projection(c)
+    br, gr = reuss_average(c)
+    ba, ga = isotropic_projection(c_aff)
+    rho = packing.density
+    vp, vs = wave_speeds(b, g, rho)
+    ratt = red.rattlers
+    kn = law.normal_stiffness(contacts.overlap, packing.radii[contacts.i] * packing.radii[contacts.j]
+                              / (packing.radii[contacts.i] + packing.radii[contacts.j]))
+    ratio = float(np.mean(contacts.normal_force / contacts.length) / np.mean(kn)) if prestress else 0.0
+    info = {
+        "method": solver.factor.method, "ordering": solver.factor.ordering, "nnz_factor": solver.factor.nnz_factor,
+        "n_dof": int(system.ndof), "n_reduced": int(red.size), "refinement_iterations": int(solver.iterations), "mechanism_shift": solver.shift, "relative_residual": solver.residual,
+        "pinned_grain": red.pinned, "two_contact_spins_removed": int(red.spin_modes.size),
+        "rotations": system.dofs_per_particle == 6, "sliding": sliding, "timings_s": timings,
+        **backend_versions(),
+    }
+    return ElasticResult(
+        voigt=c, affine=c_aff, nonaffine=c_na, bulk_modulus=b, shear_modulus=g, bulk_reuss=br, shear_reuss=gr,
+        bulk_affine=ba, shear_affine=ga, wave_speed_p=vp, wave_speed_s=vs, density=rho,
+        packing_fraction=packing.packing_fraction, pressure=float(np.trace(system.stress) / 3.0),
+        coordination=2.0 * len(contacts) / packing.n,
+        coordination_backbone=coordination_backbone(contacts, ratt), rattler_fraction=float(ratt.mean()),
+        n_particles=packing.n, n_contacts=len(contacts), n_sliding=int(contacts.sliding.sum()),
+        prestress=prestress, prestress_ratio=ratio, asymmetry=system.asymmetry() if prestress else 0.0,
+        solver=info,
+    )
+
+
+elastic_moduli = elastic_tensor

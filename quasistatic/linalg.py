@@ -1,0 +1,146 @@
+"""Sparse symmetric factorization: the ONLY module that imports scikit-sparse.
+
+``factorize(A)`` returns a :class:`Factor` of a symmetric positive definite sparse
+matrix.  CHOLMOD (scikit-sparse) is used when installed — both the 0.4 API
+(``cholesky(A, ordering_method=...)``) and the 0.5 API (``cho_factor(A, order=...)``) are
+handled here and nowhere else.  Without it, SciPy's SuperLU in symmetric mode (no
+pivoting, so the diagonal of U gives the inertia) takes over, with a warning.
+A matrix that is not positive definite raises :class:`IndefiniteStiffnessError` (a
+negative pivot: unstable) or :class:`SingularStiffnessError` (a zero pivot: floppy mode),
+with the offending column when the backend reports it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import IndefiniteStiffnessError, SingularStiffnessError, StiffnessError
+
+try:  # scikit-sparse
+    import sksparse.cholmod as _cholmod
+
+    CHOLMOD_API = "0.5" if hasattr(_cholmod, "cho_factor") else "0.4"
+except ImportError:  # pragma: no cover - depends on the installation
+    _cholmod = None
+    CHOLMOD_API = None
+
+ORDERINGS = ("default", "amd", "metis", "nesdis", "natural", "best")
+
+
+def cholmod_available() -> bool:
+    return _cholmod is not None
+
+
+@dataclass
+class Factor:
+    """A factorization of a symmetric positive definite matrix (n, n).
+
+    ``solve(b)`` takes (n,) or (n, k) and returns the same shape.  ``method`` is
+    "cholmod" or "splu"; ``ordering`` the fill-reducing ordering asked for;
+    ``nnz_factor`` the number of non-zeros of the factor L (or L + U).
+    """
+
+    n: int
+    method: str
+    ordering: str
+    nnz_factor: int
+    _solve: object = field(repr=False)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, dtype=float)
+        x = self._solve(b)
+        return np.asarray(x).reshape(b.shape)
+
+
+def _not_pd(message: str, column: int | None, diag_scale: float, pivot: float | None):
+    where = f" at column {column}" if column is not None else ""
+    if pivot is not None and abs(pivot) <= 1e-10 * diag_scale:
+        return SingularStiffnessError(f"stiffness matrix is singular{where}: {message}", [])
+    return IndefiniteStiffnessError(f"stiffness matrix is not positive definite{where}: {message}", [])
+
+
+def _cholmod_factor(a: sp.csc_matrix, ordering: str) -> Factor:
+    n = a.shape[0]
+    scale = float(np.abs(a.diagonal()).max()) if n else 1.0
+    try:
+        if CHOLMOD_API == "0.4":
+            f = _cholmod.cholesky(a, ordering_method=ordering, mode="supernodal")
+            nnz = int(f.L().nnz)
+            solve = f.solve_A
+        else:  # 0.5 API
+            f = _cholmod.cho_factor(sp.csc_array(a), order=ordering)
+            nnz = int(getattr(f, "nnz", 0) or 0)
+            solve = f.solve
+    except Exception as exc:  # CholmodNotPositiveDefiniteError and friends
+        if "positive definite" in str(exc).lower() or type(exc).__name__.endswith("PositiveDefiniteError"):
+            col = getattr(exc, "column", None)
+            raise _not_pd(str(exc), col, scale, None) from None
+        raise StiffnessError(f"CHOLMOD failed: {exc}") from None
+    return Factor(n, "cholmod", ordering, nnz, solve)
+
+
+def _splu_factor(a: sp.csc_matrix, ordering: str) -> Factor:
+    n = a.shape[0]
+    permc = {"natural": "NATURAL"}.get(ordering, "MMD_AT_PLUS_A")
+    try:
+        lu = spla.splu(a, permc_spec=permc, diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError as exc:  # "Factor is exactly singular"
+        raise SingularStiffnessError(f"stiffness matrix is singular: {exc}") from None
+    d = lu.U.diagonal()
+    scale = float(np.abs(a.diagonal()).max()) if n else 1.0
+    bad = np.nonzero(d <= 1e-13 * scale)[0]
+    if bad.size:
+        k = int(bad[0])
+        col = int(lu.perm_c[k])
+        raise _not_pd(f"pivot {d[k]:.3g} ({bad.size} non-positive pivot(s))", col, scale, float(d[k]))
+    return Factor(n, "splu", ordering, int(lu.L.nnz + lu.U.nnz), lu.solve)
+
+
+def factorize(a, method: str = "auto", ordering: str = "default") -> Factor:
+    """Factorize the symmetric positive definite sparse matrix ``a`` (n, n).
+
+    method: "auto" (CHOLMOD if installed, else SuperLU with a warning), "cholmod", "splu".
+    ordering: fill-reducing ordering ("default" lets CHOLMOD try AMD and METIS).
+    """
+    if ordering not in ORDERINGS:
+        raise ValueError(f"ordering must be one of {ORDERINGS}, got {ordering!r}")
+    a = sp.csc_matrix(a, dtype=float)
+    if a.shape[0] != a.shape[1]:
+        raise ValueError(f"matrix must be square, got {a.shape}")
+    if method == "auto":
+        if cholmod_available():
+            method = "cholmod"
+        else:
+            warnings.warn(
+                "scikit-sparse (CHOLMOD) is not installed: using SciPy's SuperLU, which is slower "
+                "and uses more memory; install scikit-sparse for large packings",
+                RuntimeWarning, stacklevel=2,
+            )
+            method = "splu"
+    if method == "cholmod":
+        if not cholmod_available():
+            raise StiffnessError("method='cholmod' asked for but scikit-sparse is not installed")
+        return _cholmod_factor(a, ordering)
+    if method == "splu":
+        return _splu_factor(a, ordering)
+    raise ValueError(f"unknown method {method!r}; use 'auto', 'cholmod' or 'splu'")
+
+
+def backend_versions() -> dict:
+    """Versions of the linear-algebra backends, for provenance."""
+    import scipy
+
+    out = {"scipy": scipy.__version__, "cholmod_api": CHOLMOD_API}
+    if _cholmod is not None:
+        try:
+            from importlib.metadata import version
+
+            out["scikit-sparse"] = version("scikit-sparse")
+        except Exception:  # pragma: no cover
+            out["scikit-sparse"] = "unknown"
+    return out

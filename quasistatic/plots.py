@@ -1,0 +1,200 @@
+"""Pictures: texture histogram with its Legendre curve, force distribution, packing slice.
+
+The only module that imports matplotlib, lazily inside the functions and without pyplot
+(a :class:`matplotlib.figure.Figure` on the Agg canvas), so ``import quasistatic`` stays fast
+and no global backend state is touched.  Every ``plot_*`` function writes the file
+atomically (format from the suffix of ``path``: .png, .svg, .pdf) and returns the path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .io import atomic_path
+
+__all__ = ["plot_texture", "plot_force_distribution", "plot_slice"]
+
+_FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+
+
+def _figure(width: float = 6.0, height: float = 4.5):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=120, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    fmt = _FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise InputError(f"{path}: unknown picture format {path.suffix!r}; use .png, .svg or .pdf")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt)
+    return path
+
+
+def plot_texture(tex, path, *, title: str | None = None) -> Path:
+    """Histogram of |cos θ| summing to z (bars) with the Legendre reconstruction over it.
+
+    ``tex``: a :class:`quasistatic.texture.Texture`.  The curve is z · 2 f(x) · Δx (Δx the bin
+    width), the height a bar of width Δx would have under the reconstructed density f, so bars
+    and curve share the normalisation Σ = z; the text box gives ⟨n²⟩, ⟨n⁴⟩ and the isotropic
+    values 1/3, 1/5.
+    """
+    edges, hist = np.asarray(tex.bin_edges), np.asarray(tex.histogram)
+    width = np.diff(edges)
+    fig = _figure()
+    ax = fig.add_subplot()
+    ax.bar(edges[:-1], hist, width=width, align="edge", color="#9ecae1", edgecolor="#3182bd",
+           label=f"contacts ({tex.which}), Σ = {hist.sum():.3f}")
+    x = np.linspace(0.0, 1.0, 401)
+    dx = float(width.mean())
+    ax.plot(x, tex.coordination * 2.0 * tex.legendre(x) * dx, color="#d62728", lw=2,
+            label=r"Legendre: $\frac{1}{2}+\frac{5}{2}\langle P_2\rangle P_2+\frac{9}{2}\langle P_4\rangle P_4$")
+    ax.axhline(tex.coordination * dx, color="0.4", ls=":", lw=1, label="isotropic (z Δx)")
+    axis = tex.axis if isinstance(tex.axis, int) else "e"
+    ax.set_xlabel(rf"$|\cos\theta|$ (θ: angle between normal and axis {axis})")
+    ax.set_ylabel(f"contacts per grain in bin (Δx = {dx:.3g})")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.25 * max(float(hist.max()), float((tex.coordination * 2 * tex.legendre(x) * dx).max())))
+    ax.text(0.02, 0.97,
+            f"z = {tex.coordination:.3f}, {tex.n_contacts} contacts\n"
+            rf"$\langle n^2\rangle$ = {tex.n2:.4f} (iso 1/3)" "\n"
+            rf"$\langle n^4\rangle$ = {tex.n4:.4f} (iso 1/5)",
+            transform=ax.transAxes, va="top", ha="left", fontsize=9,
+            bbox=dict(boxstyle="round", fc="white", ec="0.7"))
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title or "Contact orientations: P(cos θ), normalised to z")
+    return _save(fig, path)
+
+
+def plot_force_distribution(summary, path, *, title: str | None = None) -> Path:
+    """P(F/⟨F⟩) of the backbone contacts (log y), from a :class:`quasistatic.network.NetworkSummary`."""
+    if summary.force_density is None:
+        raise InputError("no force distribution to plot: the packing has no force-carrying backbone contacts")
+    edges, dens = np.asarray(summary.force_bin_edges), np.asarray(summary.force_density)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    fig = _figure()
+    ax = fig.add_subplot()
+    ax.stairs(np.where(dens > 0, dens, np.nan), edges, color="#3182bd", lw=1.5)
+    pos = dens > 0
+    ax.plot(centres[pos], dens[pos], "o", color="#3182bd", ms=4,
+            label=f"{summary.n_backbone_contacts} backbone contacts")
+    ax.axvline(1.0, color="#d62728", ls="--", lw=1,
+               label=f"F = ⟨F⟩ = {summary.mean_normal_force:.3g} N (strong: {summary.strong_fraction:.1%})")
+    ax.set_yscale("log")
+    ax.set_xlim(0, edges[-1])
+    ax.set_xlabel(r"$F_N / \langle F_N\rangle$")
+    ax.set_ylabel(r"$P(F_N/\langle F_N\rangle)$ (probability density)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title or "Normal-force distribution")
+    return _save(fig, path)
+
+
+def _in_plane_axes(axis: int) -> tuple[int, int]:
+    return {1: (1, 2), 2: (0, 2), 3: (0, 1)}[axis]
+
+
+def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float | None = None,
+               thickness: float | None = None, title: str | None = None) -> Path:
+    """A slab of ``packing`` normal to ``axis`` (1, 2, 3) with the force chains in it.
+
+    The slab is centred on the plane x_axis = ``position`` (m; default the middle of the
+    cell) and has ``thickness`` (m; default the mean diameter).  Grains whose centre lies in
+    the slab are drawn as their cross-section by the mid-plane (radius √(R² − δ²), δ the
+    centre's distance to the plane; rattlers hollow); contacts between two such grains as
+    segments between the projected centres, width ∝ F_N (strong contacts, F_N > ⟨F_N⟩ over
+    the backbone, dark).  Periodic images are drawn by repeating grains and segments with the
+    in-plane cell vectors and clipping to the cell.  Coordinates are in units of the mean
+    diameter.  The cell's other two vectors must lie in the plane (true for orthorhombic
+    cells and shears within the plane).
+    """
+    from matplotlib.collections import LineCollection, PatchCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Polygon
+
+    from .backbone import rattlers
+    from .contacts import find_contacts
+    from .laws import is_frictionless
+
+    if axis not in (1, 2, 3):
+        raise InputError(f"axis must be 1, 2 or 3, got {axis!r}")
+    a = axis - 1
+    b, c = _in_plane_axes(axis)
+    h = packing.box.matrix
+    others = [k for k in range(3) if k != a]
+    if np.any(np.abs(h[a, others]) > 1e-12 * np.abs(h).max()):
+        raise InputError("plot_slice: the cell's other two vectors are not in the slice plane (sheared across it)")
+    period = float(h[a, a])
+    contacts = find_contacts(packing) if contacts is None else contacts
+    dmean = 2.0 * float(packing.radii.mean())
+    pos = packing.box.wrap(packing.positions)
+    z0 = 0.5 * period if position is None else float(position)
+    t = dmean if thickness is None else float(thickness)
+    if not t > 0:
+        raise InputError(f"thickness must be positive, got {thickness!r}")
+    delta = pos[:, a] - z0
+    delta -= period * np.round(delta / period)
+    inslab = np.abs(delta) <= 0.5 * t
+    if not inslab.any():
+        raise InputError("plot_slice: no grain centre lies in the slab; move or thicken it")
+    ratt = rattlers(contacts, packing.n, is_frictionless(packing.material.law))
+
+    shifts = [p * h[[b, c], b] + q * h[[b, c], c] for p in (-1, 0, 1) for q in (-1, 0, 1)]
+    corners = np.array([[0, 0], h[[b, c], b], h[[b, c], b] + h[[b, c], c], h[[b, c], c]]) / dmean
+    fig = _figure(6.4, 6.0)
+    ax = fig.add_subplot()
+    cell = Polygon(corners, closed=True, fill=False, ec="0.3", lw=1)
+    ax.add_patch(cell)
+    clip = Polygon(corners, closed=True, transform=ax.transData)
+
+    idx = np.nonzero(inslab)[0]
+    rcut = np.sqrt(np.maximum(packing.radii[idx] ** 2 - delta[idx] ** 2, 0.0)) / dmean
+    xy = pos[idx][:, [b, c]] / dmean
+    for hollow in (False, True):
+        sel = ratt[idx] == hollow
+        patches = [Circle(p + s / dmean, r) for s in shifts for p, r in zip(xy[sel], rcut[sel])]
+        if patches:
+            pc = PatchCollection(patches, facecolor="none" if hollow else "#deebf7",
+                                 edgecolor="0.55" if hollow else "#6baed6", lw=0.6, ls="--" if hollow else "-")
+            pc.set_clip_path(clip)
+            ax.add_collection(pc)
+
+    both = inslab[contacts.i] & inslab[contacts.j]
+    fn = contacts.normal_force[both]
+    fmax = float(fn.max()) if fn.size else 0.0
+    bb = ~(ratt[contacts.i] | ratt[contacts.j])
+    fmean = float(contacts.normal_force[bb].mean()) if bb.any() else 0.0
+    if fn.size and fmax > 0:
+        start = pos[contacts.i[both]][:, [b, c]]
+        seg = np.stack([start, start + contacts.branch[both][:, [b, c]]], axis=1)  # (m, 2, 2)
+        segs = np.concatenate([seg + s for s in shifts]) / dmean
+        widths = np.tile(4.0 * fn / fmax, len(shifts))
+        strong = np.tile(fn > fmean, len(shifts))
+        colors = np.where(strong[:, None], np.array([[0.65, 0.06, 0.08, 1.0]]), np.array([[0.2, 0.2, 0.2, 0.8]]))
+        lc = LineCollection(segs, linewidths=widths, colors=colors, capstyle="round")
+        lc.set_clip_path(clip)
+        ax.add_collection(lc)
+    handles = [
+        Line2D([], [], color=(0.65, 0.06, 0.08), lw=2, label=f"strong: F_N > ⟨F_N⟩ = {fmean:.3g} N"),
+        Line2D([], [], color=(0.2, 0.2, 0.2), lw=2, label="weak: F_N ≤ ⟨F_N⟩"),
+        Line2D([], [], color="k", lw=4, label=f"width ∝ F_N; this width = {fmax:.3g} N (max)"),
+        Line2D([], [], color="0.55", ls="none", marker="o", mfc="none", ms=8, label="rattler (section)"),
+    ]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2, fontsize=8, frameon=False)
+    pad = 0.02 * np.ptp(corners, axis=0).max()
+    ax.set_xlim(corners[:, 0].min() - pad, corners[:, 0].max() + pad)
+    ax.set_ylim(corners[:, 1].min() - pad, corners[:, 1].max() + pad)
+    ax.set_aspect("equal")
+    names = "xyz"
+    ax.set_xlabel(f"{names[b]} / d   (d = {dmean:.4g} m, mean diameter)")
+    ax.set_ylabel(f"{names[c]} / d")
+    ax.set_title(title or (f"Slab |{names[a]} − {z0 / dmean:.2f} d| ≤ {0.5 * t / dmean:.2f} d: "
+                           f"{idx.size} grains, {int(both.sum())} contacts"), fontsize=10)
+    return _save(fig, path)

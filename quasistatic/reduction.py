@@ -1,0 +1,264 @@
+"""Removal of the trivial modes of the stiffness matrix, and the solve.
+
+The reduced unknowns are ``y`` with ``x = Q y`` (x the full particle-major DOF vector).
+``Q`` (ndof, nred) drops, explicitly:
+
+* rattlers (backbone.rattlers: iterative removal of grains with < 2 contacts with
+  friction, < 4 without): all their DOFs;
+* the global translations: the three translations of one backbone grain are fixed (the
+  periodic cell then has no rigid-body translation left; forces are internal, so the
+  dropped equations are implied by the kept ones and the solution is exact);
+* rotations when the contacts are frictionless (assembly then has p = 3 DOFs per grain);
+* for a frictional grain with exactly two contacts, its rotation about the line through the
+  two contact points (it moves neither contact point, so it has no elastic stiffness).
+
+Rotational unknowns are scaled by the grain radius (y_rot = R θ), so that every entry of
+the reduced matrix is a stiffness in N/m and the factorization is well scaled.
+
+The reduced matrix Q^T K Q is factorized through its symmetric part with CHOLMOD; the
+small antisymmetric part that tangential prestress brings is handled by iterative
+refinement (a few extra solves), so the result is the exact solution of the non-symmetric
+system.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .assembly import StiffnessSystem
+from .backbone import backbone_contacts, rattlers as find_rattlers
+from .contacts import Contacts
+from .errors import ConvergenceError, IndefiniteStiffnessError, SingularStiffnessError
+from .linalg import Factor, factorize
+from .packing import Packing
+
+
+@dataclass(frozen=True, eq=False)
+class Reduction:
+    """DOF reduction ``x = Q y`` (see module docstring)."""
+
+    Q: sp.csr_matrix
+    rattlers: np.ndarray  # (N,) bool
+    pinned: int  # grain whose translations are fixed (-1 if none)
+    spin_modes: np.ndarray  # grains with two contacts whose free spin was removed
+    dofs_per_particle: int
+
+    @property
+    def size(self) -> int:
+        return int(self.Q.shape[1])
+
+    def particle_of_column(self) -> np.ndarray:
+        """Grain index (nred,) of each reduced unknown."""
+        q = self.Q.tocsc()
+        rows = q.indices[q.indptr[:-1]]
+        return rows // self.dofs_per_particle
+
+
+def _spin_axis_blocks(packing: Packing, contacts: Contacts, grains: np.ndarray, back: np.ndarray):
+    """(k, 6, 5) orthonormal complements (in scaled coordinates) of the free spin of two-contact grains."""
+    out = np.zeros((len(grains), 6, 5))
+    li, lj = contacts.lever_arms(packing.radii)
+    bi, bj = contacts.i[back], contacts.j[back]
+    pts_i = li[back, None] * contacts.normal[back]  # contact point relative to centre of i
+    pts_j = -lj[back, None] * contacts.normal[back]  # relative to centre of j
+    for row, g in enumerate(grains):
+        pts = np.concatenate([pts_i[bi == g], pts_j[bj == g]])
+        c1, c2 = pts[0], pts[1]
+        axis = c2 - c1
+        axis = axis / np.linalg.norm(axis)
+        radius = packing.radii[g]
+        mode = np.concatenate([np.cross(c1, axis), radius * axis])
+        mode /= np.linalg.norm(mode)
+        # orthonormal basis of the complement: last 5 left singular vectors of I − m mᵀ
+        u, _, _ = np.linalg.svd(np.eye(6) - np.outer(mode, mode))
+        out[row] = u[:, :5]
+    return out
+
+
+def reduce_dofs(packing: Packing, contacts: Contacts, system: StiffnessSystem, frictionless: bool) -> Reduction:
+    """Build the reduction ``Q`` for ``system`` (see module docstring)."""
+    n, p = packing.n, system.dofs_per_particle
+    ratt = find_rattlers(contacts, n, frictionless)
+    back = backbone_contacts(contacts, ratt)
+    counts = np.bincount(contacts.i[back], minlength=n) + np.bincount(contacts.j[back], minlength=n)
+    active = np.nonzero(~ratt)[0]
+    if active.size == 0:
+        raise SingularStiffnessError(
+            "no grain carries force: every grain is a rattler (no contacts, or too few per grain)"
+        )
+    two = np.nonzero((~ratt) & (counts == 2))[0] if p == 6 else np.zeros(0, np.int64)
+    candidates = active[counts[active] > 2] if p == 6 else active
+    pinned = int(candidates[0] if candidates.size else active[0])
+    rows, cols, vals = [], [], []
+    ncol = 0
+    scale = np.ones(p)
+    spin_blocks = dict(zip(two.tolist(), _spin_axis_blocks(packing, contacts, two, back))) if two.size else {}
+    for g in active:
+        rad = packing.radii[g]
+        if p == 6:
+            scale[3:] = 1.0 / rad
+        if g in spin_blocks:
+            block = spin_blocks[g] * scale[:, None]  # (6, 5)
+            if g == pinned:  # cannot happen (pinned grain has > 2 contacts), kept for safety
+                block = block[3:, :]
+            r, c = np.nonzero(np.abs(block) > 0)
+            rows.append(g * p + r)
+            cols.append(ncol + c)
+            vals.append(block[r, c])
+            ncol += block.shape[1]
+            continue
+        local = np.arange(3, p) if g == pinned else np.arange(p)
+        if local.size == 0:
+            continue
+        rows.append(g * p + local)
+        cols.append(ncol + np.arange(local.size))
+        vals.append(scale[local])
+        ncol += local.size
+    rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    vals = np.concatenate(vals) if vals else np.zeros(0)
+    q = sp.csr_matrix((vals, (rows, cols)), shape=(n * p, ncol))
+    return Reduction(q, ratt, pinned, two, p)
+
+
+@dataclass
+class ReducedSolver:
+    """Solves K x = b on the reduced space: K_r = Qᵀ K Q, factor of its symmetric part.
+
+    ``iterations`` records the refinement steps of the last solve (0 when K_r is symmetric).
+    """
+
+    reduction: Reduction
+    matrix: sp.csr_matrix
+    factor: Factor
+    symmetric: bool
+    tolerance: float = 1e-12
+    max_iterations: int = 100
+    iterations: int = field(default=0)
+    shift: float = 0.0
+    residual: float = 0.0
+
+    def solve(self, b_full: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
+        """x (ndof, k) solving the reduced system for right-hand sides b_full (ndof, k).
+
+        ``scale`` (k,): force scale of each right-hand side (e.g. the norm of its contact
+        contributions before they cancel), against which the residual is measured; by
+        default ‖b‖.  A right-hand side that is zero up to rounding (a lattice, where the
+        affine motion is already in equilibrium) is then recognised as such.
+        """
+        q = self.reduction.Q
+        b = q.T @ b_full
+        y = self.factor.solve(b)
+        self.iterations = 0
+        self.residual = 0.0
+        if self.symmetric:
+            return q @ y
+        bnorm = np.linalg.norm(b, axis=0) if scale is None else np.asarray(scale, dtype=float)
+        bnorm = np.where(bnorm > 0, bnorm, 1.0)
+        history = []
+        for it in range(1, self.max_iterations + 1):
+            r = b - self.matrix @ y
+            rel = float(np.max(np.linalg.norm(r, axis=0) / bnorm))
+            history.append(rel)
+            if rel <= self.tolerance or (len(history) > 3 and rel > 0.5 * history[-4] and rel <= ACCEPT):
+                break  # converged, or stagnated at the rounding floor
+            y = y + self.factor.solve(r)
+            self.iterations = it
+        self.residual = history[-1]
+        if self.residual > ACCEPT:
+            y = self._gmres(b, y)
+        return q @ y
+
+    def _gmres(self, b, y0):
+        """Fallback when refinement stalls: GMRES preconditioned by the symmetric factor."""
+        m = spla.LinearOperator(self.matrix.shape, matvec=self.factor.solve)
+        out = np.empty_like(y0)
+        for k in range(b.shape[1]):
+            x, info = spla.gmres(self.matrix, b[:, k], x0=y0[:, k], M=m, rtol=self.tolerance, maxiter=200)
+            if info != 0:
+                raise ConvergenceError(
+                    "the non-symmetric (tangential prestress) part of the stiffness matrix is too large "
+                    "for the solver to converge; try --no-prestress or --sliding free"
+                )
+            out[:, k] = x
+        return out
+
+
+def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str = "auto",
+                   ordering: str = "default", packing: Packing | None = None) -> ReducedSolver:
+    """Factorize the reduced stiffness matrix; typed errors name the grain of a failed pivot.
+
+    If the plain factorization meets a zero pivot and the grains can rotate, the matrix is
+    factorized again with a tiny shift on the rotational unknowns only (``MECHANISM_SHIFT``
+    times the mean diagonal).  This handles rolling mechanisms — joint rotations that
+    deform no contact, such as the counter-rotating sublattices of BCC and simple-cubic
+    packings with friction — which neither couple to the strain nor change the stress;
+    iterative refinement against the unshifted matrix then makes the solve exact for every
+    consistent right-hand side, and a right-hand side that is not consistent (a mechanism
+    that does couple to strain) fails to converge and raises.  Translational floppy modes
+    and negative directions are never shifted: they raise.
+    """
+    q = reduction.Q
+    kr = (q.T @ system.K @ q).tocsr()
+    asym = kr - kr.T
+    symmetric = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
+    ks = kr if symmetric else 0.5 * (kr + kr.T)
+    try:
+        factor = factorize(ks, method=method, ordering=ordering)
+        shifted = 0.0
+    except (IndefiniteStiffnessError, SingularStiffnessError) as exc:
+        first = exc
+        factor = None
+        if reduction.dofs_per_particle == 6 and packing is not None:
+            rot = _rotation_weight(reduction, packing)
+            if rot.any():
+                shifted = MECHANISM_SHIFT * float(np.mean(ks.diagonal()))
+                try:
+                    factor = factorize(ks + sp.diags(shifted * rot), method=method, ordering=ordering)
+                except (IndefiniteStiffnessError, SingularStiffnessError):
+                    factor = None
+        if factor is None:
+            raise _located(first, reduction) from None
+    solver = ReducedSolver(reduction, kr, factor, symmetric and shifted == 0.0)
+    solver.shift = shifted
+    return solver
+
+
+#: Relative residual accepted when refinement stagnates at the rounding floor.
+ACCEPT = 1e-9
+
+#: Relative shift on rotational unknowns used to factorize matrices with rolling mechanisms.
+MECHANISM_SHIFT = 1e-8
+
+
+def _rotation_weight(reduction: Reduction, packing: Packing) -> np.ndarray:
+    """Weight (nred,) of the rotational part of each reduced unknown (1 for a pure rotation)."""
+    p = reduction.dofs_per_particle
+    ndof = reduction.Q.shape[0]
+    dof = np.arange(ndof)
+    m = np.where(dof % p >= 3, packing.radii[dof // p] ** 2, 0.0)
+    return np.asarray(reduction.Q.multiply(reduction.Q).T @ m).ravel()
+
+
+def _located(exc, reduction: Reduction):
+    grains = []
+    col = _column_from_message(str(exc))
+    if col is not None and col < reduction.size:
+        grains = [int(reduction.particle_of_column()[col])]
+    hint = (
+        "the packing has a floppy mode or an unstable equilibrium beyond rattlers and global "
+        "translations; run `quasistatic stability` to find it"
+    )
+    where = f" (grain {grains[0]})" if grains else ""
+    return type(exc)(f"{exc}{where}; {hint}", grains)
+
+
+def _column_from_message(message: str):
+    import re
+
+    m = re.search(r"column (\d+)", message)
+    return int(m.group(1)) if m else None
