@@ -20,6 +20,14 @@ LATTICES = {
 }
 
 
+#: primitive cell vectors (rows, fractions of a) of the centred lattices
+PRIMITIVE = {
+    "fcc": np.array([[0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5]]),
+    "bcc": np.array([[-0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.5, 0.5, -0.5]]),
+    "sc": np.eye(3),
+}
+
+
 def lattice_constant(kind: str, diameter: float, overlap: float) -> float:
     """Cubic cell side a (m) such that nearest neighbours overlap by ``overlap`` × diameter."""
     _, nn = _lattice(kind)
@@ -34,9 +42,15 @@ def _lattice(kind: str):
 
 
 def lattice(kind: str, cells: int = 3, diameter: float = 1e-3, overlap: float = 1e-4,
-            material: Material | None = None) -> Packing:
-    """FCC, BCC or SC packing of ``cells``³ conventional cells, nearest neighbours overlapping by h/d = ``overlap``."""
+            material: Material | None = None, primitive: bool = False) -> Packing:
+    """FCC, BCC or SC packing of ``cells``³ conventional cells, nearest neighbours overlapping by h/d = ``overlap``.
+
+    ``primitive=True`` tiles ``cells``³ primitive cells instead: one grain per cell in a
+    triclinic (rhombohedral) periodic cell — the same crystal, a sheared box.
+    """
     basis, _ = _lattice(kind)
+    if primitive:
+        return _primitive_lattice(kind.lower(), cells, diameter, overlap, material)
     if int(cells) != cells or cells < 2:
         raise InputError(f"cells must be an integer >= 2 (a grain must not touch its own image), got {cells!r}")
     if not (0.0 < overlap < 0.05):
@@ -68,3 +82,16 @@ def random_packing(n: int, packing_fraction: float, rng=None, *, polydispersity:
     box = Box.cubic(length)
     pos = rng.random((n, 3)) * length
     return Packing(pos, r, box, material or Material.glass(), {"source": "random", "n": n})
+
+
+def _primitive_lattice(kind, cells, diameter, overlap, material):
+    if int(cells) != cells or cells < 2:
+        raise InputError(f"cells must be an integer >= 2, got {cells!r}")
+    cells = int(cells)
+    a = lattice_constant(kind, diameter, overlap)
+    h = (PRIMITIVE[kind] * a * cells).T  # columns = cell vectors
+    box = Box(h if np.linalg.det(h) > 0 else h[:, [1, 0, 2]])
+    grid = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), -1).reshape(-1, 3) / cells
+    meta = {"source": "lattice", "kind": kind, "cells": cells, "primitive": True, "diameter": diameter,
+            "overlap": overlap}
+    return Packing(box.cartesian(grid), np.full(len(grid), diameter / 2.0), box, material or Material.glass(), meta)

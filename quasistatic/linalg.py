@@ -78,8 +78,8 @@ def _cholmod_factor(a: sp.csc_matrix, ordering: str) -> Factor:
             solve = f.solve
     except Exception as exc:  # CholmodNotPositiveDefiniteError and friends
         if "positive definite" in str(exc).lower() or type(exc).__name__.endswith("PositiveDefiniteError"):
-            col = getattr(exc, "column", None)
-            raise _not_pd(str(exc), col, scale, None) from None
+            # CHOLMOD reports the failing column in its permuted order only: not a grain index
+            raise _not_pd(str(exc), None, scale, None) from None
         raise StiffnessError(f"CHOLMOD failed: {exc}") from None
     return Factor(n, "cholmod", ordering, nnz, solve)
 

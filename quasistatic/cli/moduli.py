@@ -1,0 +1,89 @@
+"""``quasistatic moduli``: elastic tensor, moduli and wave speeds of a packing."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..elasticity import elastic_tensor
+from ..equilibrium import equilibrium_report
+from ..errors import EquilibriumError
+from ._common import add_law_option, print_json, read_any
+
+#: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
+REFUSE_RESIDUAL = 1e-2
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("moduli", help="elastic moduli and wave speeds from the stiffness matrix",
+                       description="Tangent elastic tensor (6x6 Voigt, Pa), isotropic B and G, Voigt/Reuss/Hill "
+                                   "averages, wave speeds, coordination.")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-prestress", dest="prestress", action="store_false",
+                   help="drop the geometric terms of the carried forces")
+    p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
+                   help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
+    p.add_argument("--solver", choices=("auto", "cholmod", "splu"), default="auto")
+    p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"))
+    p.add_argument("--index", type=int, default=None, help="state of a series (e.g. a compression path), default /packing")
+    p.add_argument("--allow-unbalanced", action="store_true",
+                   help=f"compute even if the max net force exceeds {REFUSE_RESIDUAL:g} <F_N>")
+    add_law_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    pk = read_any(args.file, index=args.index)
+    if args.law is not None:
+        pk = pk.with_material(pk.material.with_law(args.law))
+    eq = equilibrium_report(pk)
+    if eq.force_residual > REFUSE_RESIDUAL and not args.allow_unbalanced:
+        raise EquilibriumError(
+            f"{args.file}: far from equilibrium ({eq}); the static method needs an equilibrated packing. "
+            "Relax it first, or pass --allow-unbalanced to compute anyway"
+        )
+    res = elastic_tensor(pk, prestress=args.prestress, sliding=args.sliding, method=args.solver,
+                         ordering=args.ordering)
+    if args.json:
+        d = res.to_dict()
+        d["equilibrium"] = eq.to_dict()
+        d["file"] = str(args.file)
+        print_json(d)
+        return 0
+    print(format_result(res, eq, str(args.file)))
+    return 0
+
+
+def format_result(res, eq, name: str) -> str:
+    c = res.voigt / 1e6
+    lines = [
+        f"{name}: {res.n_particles} grains, {res.n_contacts} contacts ({res.n_sliding} at the Coulomb limit)",
+        f"  packing fraction   {res.packing_fraction:.5f}      pressure {res.pressure:.6g} Pa",
+        f"  coordination z     {res.coordination:.4f}      z* (backbone) {res.coordination_backbone:.4f}"
+        f"      rattlers {100 * res.rattler_fraction:.2f} %",
+        f"  equilibrium        {eq}",
+        "",
+        "  tangent elastic tensor C (MPa; order 11 22 33 23 13 12; engineering shear strains)",
+    ]
+    lines += ["    " + " ".join(f"{v:11.4f}" for v in row) for row in c]
+    mb = 1e6
+    lines += [
+        "",
+        "                      B (MPa)     G (MPa)",
+        f"  isotropic (Voigt)  {res.bulk_modulus / mb:10.4f}  {res.shear_modulus / mb:10.4f}",
+        f"  Reuss              {res.bulk_reuss / mb:10.4f}  {res.shear_reuss / mb:10.4f}",
+        f"  Hill               {res.bulk_hill / mb:10.4f}  {res.shear_hill / mb:10.4f}",
+        f"  affine (no relax.) {res.bulk_affine / mb:10.4f}  {res.shear_affine / mb:10.4f}",
+        f"  non-affine share   {1 - res.bulk_modulus / res.bulk_affine:10.2%}  {1 - res.shear_modulus / res.shear_affine:10.2%}",
+        "",
+        f"  wave speeds        V_P = {res.wave_speed_p:.2f} m/s   V_S = {res.wave_speed_s:.2f} m/s"
+        f"   (rho = {res.density:.1f} kg/m^3)",
+        f"  Poisson ratio      {res.poisson_ratio:.4f}      Young modulus {res.young_modulus / mb:.4f} MPa",
+        f"  prestress terms    {'on' if res.prestress else 'off'}"
+        + (f" (relative size <F_N/l>/<K_N> = {res.prestress_ratio:.2e}, asymmetry of K {res.asymmetry:.1e})"
+           if res.prestress else ""),
+        f"  solver             {res.solver['method']} ({res.solver['ordering']} ordering), "
+        f"{res.solver['n_reduced']} unknowns, nnz(L) = {res.solver['nnz_factor']}, "
+        f"{sum(res.solver['timings_s'].values()):.3f} s",
+    ]
+    return "\n".join(lines)

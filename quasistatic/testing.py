@@ -1,0 +1,168 @@
+"""Finite-difference references, shipped with the library (independent of quasistatic.assembly).
+
+* :func:`incremental_response` applies a finite increment (grain displacements u,
+  rotations θ, cell strain ε) to a packing with the contact law's incremental rule and
+  returns the new grain forces, torques and stress, computed directly from the geometry.
+* :func:`finite_difference_system` differentiates it by central differences, giving K, Ξ,
+  D and C_aff to compare with :func:`quasistatic.assembly.assemble`.
+* :func:`relax_frictionless` brings a frictionless packing to force balance at fixed cell
+  (Newton iterations on the directly computed forces), for stress–strain probes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .contacts import Contacts, find_contacts
+from .errors import ConvergenceError
+from .laws import Law, reduced_radius
+from .packing import Packing
+
+_VOIGT = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+
+
+def strain_tensor(voigt_strain) -> np.ndarray:
+    """Symmetric strain tensor (3, 3) from engineering Voigt components (6,)."""
+    e = np.asarray(voigt_strain, dtype=float)
+    return np.array([[e[0], e[5] / 2, e[4] / 2], [e[5] / 2, e[1], e[3] / 2], [e[4] / 2, e[3] / 2, e[2]]])
+
+
+def incremental_response(packing: Packing, contacts: Contacts, law: Law, u, theta, strain, *,
+                         prestress: bool = True, kt=None):
+    """Forces (N, 3), torques (N, 3) and stress (3, 3) after an increment.
+
+    ``u`` (N, 3) m, ``theta`` (N, 3) rad, ``strain`` (3, 3) symmetric, contraction positive
+    (centres and cell map by I − ε).  F_N follows the law's change with overlap; F_T is
+    transported (normal rotation and mean spin) and incremented by −K_T δ_T.  With
+    ``prestress=False`` the carried forces are set to zero first, so only the stiffness
+    terms remain (to compare with ``assemble(prestress=False)``).
+    """
+    r = packing.radii
+    i, j = contacts.i, contacts.j
+    rstar = reduced_radius(r[i], r[j])
+    grad = np.eye(3) - np.asarray(strain)
+    l0 = contacts.branch
+    n0 = contacts.normal
+    h0 = contacts.overlap
+    l1 = l0 @ grad.T + u[j] - u[i]
+    d1 = np.linalg.norm(l1, axis=1)
+    n1 = l1 / d1[:, None]
+    h1 = r[i] + r[j] - d1
+    fn_law = law.normal_force(h1, rstar) - law.normal_force(h0, rstar)
+    fn0 = contacts.normal_force if prestress else np.zeros(len(contacts))
+    t0 = contacts.tangential_force if prestress else np.zeros((len(contacts), 3))
+    fn1 = fn0 + fn_law
+    kt = law.tangential_stiffness(h0, rstar) if kt is None else kt
+    li0, lj0 = r[i] - 0.5 * h0, r[j] - 0.5 * h0
+    spin = 0.5 * np.einsum("ca,ca->c", n0, theta[i] + theta[j])
+    omega = np.cross(n0, n1) + spin[:, None] * n0
+    trot = t0 + np.cross(omega, t0)
+    trot -= np.einsum("ca,ca->c", trot, n1)[:, None] * n1
+    delta = (l1 - l0) + np.cross(n0, li0[:, None] * theta[i] + lj0[:, None] * theta[j])
+    delta_t = delta - np.einsum("ca,ca->c", delta, n1)[:, None] * n1
+    t1 = trot - kt[:, None] * delta_t
+    f1 = fn1[:, None] * n1 + t1
+    li1, lj1 = r[i] - 0.5 * h1, r[j] - 0.5 * h1
+    n = packing.n
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    nt = np.cross(n1, t1)
+    np.add.at(force, i, -f1)
+    np.add.at(force, j, f1)
+    np.add.at(torque, i, -li1[:, None] * nt)
+    np.add.at(torque, j, -lj1[:, None] * nt)
+    volume = packing.box.volume * np.linalg.det(grad)
+    stress = f1.T @ l1 / volume
+    return force, torque, stress
+
+
+def finite_difference_system(packing: Packing, contacts: Contacts | None = None, law: Law | None = None, *,
+                             step: float | None = None, strain_step: float | None = None,
+                             prestress: bool = True, rotations: bool = True, kt=None):
+    """Central-difference K (ndof, ndof), Ξ (ndof, 6), D (6, ndof), C_aff (6, 6).
+
+    Same conventions as assemble(); ``step`` (m) defaults to 1e-4 × the smallest overlap
+    (the truncation error of central differences on Hertz's h^{3/2} is then ~1e-8 relative),
+    rotation steps are step / R.
+    """
+    law = packing.material.law if law is None else law
+    contacts = find_contacts(packing, law) if contacts is None else contacts
+    n = packing.n
+    p = 6 if rotations else 3
+    step = 1e-4 * float(contacts.overlap.min()) if step is None else step
+    strain_step = step / float(contacts.length.max()) if strain_step is None else strain_step
+    volume = packing.box.volume
+
+    def response(x, eps):
+        x = x.reshape(n, p)
+        u = x[:, :3]
+        th = x[:, 3:] if p == 6 else np.zeros((n, 3))
+        f, t, s = incremental_response(packing, contacts, law, u, th, strain_tensor(eps), prestress=prestress, kt=kt)
+        g = np.hstack([f, t]) if p == 6 else f
+        sv = np.array([0.5 * (s[a, b] + s[b, a]) for a, b in _VOIGT])
+        return g.ravel(), sv
+
+    ndof = n * p
+    k = np.zeros((ndof, ndof))
+    d = np.zeros((6, ndof))
+    zero6 = np.zeros(6)
+    for col in range(ndof):
+        h = step if (col % p) < 3 else step / packing.radii[col // p]
+        x = np.zeros(ndof)
+        x[col] = h
+        gp, sp_ = response(x, zero6)
+        gm, sm = response(-x, zero6)
+        k[:, col] = -(gp - gm) / (2 * h)
+        d[:, col] = volume * (sp_ - sm) / (2 * h)
+    xi = np.zeros((ndof, 6))
+    c_aff = np.zeros((6, 6))
+    for col in range(6):
+        e = np.zeros(6)
+        e[col] = strain_step
+        gp, sp_ = response(np.zeros(ndof), e)
+        gm, sm = response(np.zeros(ndof), -e)
+        xi[:, col] = (gp - gm) / (2 * strain_step)
+        c_aff[:, col] = (sp_ - sm) / (2 * strain_step)
+    return k, xi, d, c_aff
+
+
+def relax_frictionless(packing: Packing, *, tolerance: float = 1e-12, max_iterations: int = 200) -> Packing:
+    """Force balance of a frictionless packing at fixed cell, by Newton iterations.
+
+    The forces are computed directly from the overlaps (find_contacts + law); the Newton
+    matrix is the assembled stiffness, which only sets the convergence rate, not the fixed
+    point.  Converged when max |ΣF| ≤ ``tolerance`` × ⟨F_N⟩ on non-rattlers.  Grains that
+    end with too few contacts simply stay where they are.
+    """
+    from dataclasses import replace
+
+    from .assembly import assemble
+    from .backbone import rattlers
+    from .equilibrium import grain_forces
+
+    law = packing.material.law
+    p = packing
+    for it in range(max_iterations):
+        c = find_contacts(p)
+        force, _ = grain_forces(c, p.radii)
+        ratt = rattlers(c, p.n, True)
+        fmean = c.normal_force.mean()
+        res = np.linalg.norm(force[~ratt], axis=1).max() / fmean
+        if res <= tolerance:
+            return replace(p, metadata={**p.metadata, "relaxed_force_residual": float(res)})
+        system = assemble(p, c, law=law, rotations=False)
+        keep = np.repeat(~ratt, 3)
+        keep[np.argmax(~ratt) * 3: np.argmax(~ratt) * 3 + 3] = False  # pin one grain
+        kk = system.K[keep][:, keep]
+        import scipy.sparse.linalg as spla
+
+        dx = np.zeros(3 * p.n)
+        dx[keep] = spla.spsolve(kk.tocsc(), force.ravel()[keep])
+        step = dx.reshape(-1, 3)
+        # limit the step to a fraction of the smallest overlap so contacts do not jump
+        hmin = c.overlap.mean()
+        smax = np.abs(step).max()
+        if smax > 0.5 * hmin:
+            step *= 0.5 * hmin / smax
+        p = replace(p, positions=p.positions + step).wrapped()
+    raise ConvergenceError(f"relax_frictionless: force residual {res:.2e} after {max_iterations} iterations")
