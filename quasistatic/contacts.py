@@ -121,13 +121,15 @@ def _candidate_pairs(packing: Packing, cutoff: float):
     return key[:, 0].astype(np.int64), key[:, 1].astype(np.int64), key[:, 2:].astype(np.int64), s
 
 
-def find_contacts(packing: Packing, law: Law | None = None, *, use_carried_forces: bool = True) -> Contacts:
+def find_contacts(packing: Packing, law: Law | None = None, *, use_carried_forces: bool = True,
+                  max_overlap: float = MAX_RELATIVE_OVERLAP) -> Contacts:
     """Contacts (overlapping pairs) of ``packing`` with their forces.
 
     Normal forces come from the packing's carried forces where it has them (else from
     ``law``, default the packing's material law, at each overlap); tangential forces from
     the carried forces, else zero.  Carried contacts that no longer overlap are dropped
-    with a warning.  Raises InputError on duplicate or unphysically overlapping grains.
+    with a warning.  Raises InputError on duplicate grains or overlaps h/(R_i+R_j) above
+    ``max_overlap``.
     """
     law = packing.material.law if law is None else law
     radii = packing.radii
@@ -143,12 +145,12 @@ def find_contacts(packing: Packing, law: Law | None = None, *, use_carried_force
     # images relative to the stored (unwrapped) positions
     image = image + frac_shift[i] - frac_shift[j]
     rel = overlap / (radii[i] + radii[j])
-    if np.any(rel > MAX_RELATIVE_OVERLAP):
+    if np.any(rel > max_overlap) or np.any(dist <= 0):
         c = int(np.argmax(rel))
         what = "duplicate grains" if dist[c] < 1e-9 * (radii[i[c]] + radii[j[c]]) else "grains overlapping"
         raise InputError(
             f"positions: {what} {i[c]} and {j[c]}: overlap h/(R_i+R_j) = {rel[c]:.3g} exceeds "
-            f"{MAX_RELATIVE_OVERLAP}; remove duplicates or check units"
+            f"{max_overlap}; remove duplicates or check units"
         )
     normal = branch / dist[:, None]
     rstar = reduced_radius(radii[i], radii[j])

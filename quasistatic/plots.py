@@ -49,6 +49,7 @@ def plot_texture(tex, path, *, title: str | None = None) -> Path:
     """
     edges, hist = np.asarray(tex.bin_edges), np.asarray(tex.histogram)
     width = np.diff(edges)
+    zname = "z*" if tex.which == "backbone" else "z"
     fig = _figure()
     ax = fig.add_subplot()
     ax.bar(edges[:-1], hist, width=width, align="edge", color="#9ecae1", edgecolor="#3182bd",
@@ -57,20 +58,20 @@ def plot_texture(tex, path, *, title: str | None = None) -> Path:
     dx = float(width.mean())
     ax.plot(x, tex.coordination * 2.0 * tex.legendre(x) * dx, color="#d62728", lw=2,
             label=r"Legendre: $\frac{1}{2}+\frac{5}{2}\langle P_2\rangle P_2+\frac{9}{2}\langle P_4\rangle P_4$")
-    ax.axhline(tex.coordination * dx, color="0.4", ls=":", lw=1, label="isotropic (z Δx)")
+    ax.axhline(tex.coordination * dx, color="0.4", ls=":", lw=1, label=f"isotropic ({zname} Δx)")
     axis = tex.axis if isinstance(tex.axis, int) else "e"
     ax.set_xlabel(rf"$|\cos\theta|$ (θ: angle between normal and axis {axis})")
     ax.set_ylabel(f"contacts per grain in bin (Δx = {dx:.3g})")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.25 * max(float(hist.max()), float((tex.coordination * 2 * tex.legendre(x) * dx).max())))
     ax.text(0.02, 0.97,
-            f"z = {tex.coordination:.3f}, {tex.n_contacts} contacts\n"
+            f"{zname} = {tex.coordination:.3f}, {tex.n_contacts} contacts\n"
             rf"$\langle n^2\rangle$ = {tex.n2:.4f} (iso 1/3)" "\n"
             rf"$\langle n^4\rangle$ = {tex.n4:.4f} (iso 1/5)",
             transform=ax.transAxes, va="top", ha="left", fontsize=9,
             bbox=dict(boxstyle="round", fc="white", ec="0.7"))
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title or "Contact orientations: P(cos θ), normalised to z")
+    ax.set_title(title or f"Contact orientations: P(cos θ), normalised to {zname}")
     return _save(fig, path)
 
 
@@ -79,13 +80,12 @@ def plot_force_distribution(summary, path, *, title: str | None = None) -> Path:
     if summary.force_density is None:
         raise InputError("no force distribution to plot: the packing has no force-carrying backbone contacts")
     edges, dens = np.asarray(summary.force_bin_edges), np.asarray(summary.force_density)
-    centres = 0.5 * (edges[1:] + edges[:-1])
     fig = _figure()
     ax = fig.add_subplot()
-    ax.stairs(np.where(dens > 0, dens, np.nan), edges, color="#3182bd", lw=1.5)
     pos = dens > 0
-    ax.plot(centres[pos], dens[pos], "o", color="#3182bd", ms=4,
-            label=f"{summary.n_backbone_contacts} backbone contacts")
+    ax.bar(edges[:-1][pos], dens[pos], width=np.diff(edges)[pos], align="edge", color="#9ecae1",
+           edgecolor="#3182bd", label=f"{summary.n_backbone_contacts} backbone contacts ({int((~pos).sum())} empty bins)")
+    ax.set_ylim(0.5 * dens[pos].min(), 2.0 * dens[pos].max())
     ax.axvline(1.0, color="#d62728", ls="--", lw=1,
                label=f"F = ⟨F⟩ = {summary.mean_normal_force:.3g} N (strong: {summary.strong_fraction:.1%})")
     ax.set_yscale("log")
@@ -113,7 +113,7 @@ def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float |
     the backbone, dark).  Periodic images are drawn by repeating grains and segments with the
     in-plane cell vectors and clipping to the cell.  Coordinates are in units of the mean
     diameter.  The cell's other two vectors must lie in the plane (true for orthorhombic
-    cells and shears within the plane).
+    cells, shears within the plane and tilts of the normal cell vector).
     """
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.lines import Line2D
@@ -140,7 +140,10 @@ def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float |
     if not t > 0:
         raise InputError(f"thickness must be positive, got {thickness!r}")
     delta = pos[:, a] - z0
-    delta -= period * np.round(delta / period)
+    k = np.round(delta / period)
+    delta -= period * k
+    pos = pos.copy()
+    pos -= k[:, None] * h[:, a]  # the image nearest the plane (moves in-plane too if the cell is sheared)
     inslab = np.abs(delta) <= 0.5 * t
     if not inslab.any():
         raise InputError("plot_slice: no grain centre lies in the slab; move or thicken it")

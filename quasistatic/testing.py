@@ -126,23 +126,44 @@ def finite_difference_system(packing: Packing, contacts: Contacts | None = None,
     return k, xi, d, c_aff
 
 
-def relax_frictionless(packing: Packing, *, tolerance: float = 1e-12, max_iterations: int = 200) -> Packing:
-    """Force balance of a frictionless packing at fixed cell, by Newton iterations.
+def relax_frictionless(packing: Packing, *, tolerance: float = 1e-12, max_iterations: int = 100,
+                       minimize_first: bool = True) -> Packing:
+    """Force balance of a frictionless packing at fixed cell.
 
-    The forces are computed directly from the overlaps (find_contacts + law); the Newton
-    matrix is the assembled stiffness, which only sets the convergence rate, not the fixed
-    point.  Converged when max |ΣF| ≤ ``tolerance`` × ⟨F_N⟩ on non-rattlers.  Grains that
-    end with too few contacts simply stay where they are.
+    First (``minimize_first``) L-BFGS on the elastic energy Σ W(h) from any start, then
+    Newton iterations.  Forces always come directly from the
+    overlaps (find_contacts + law); the Newton matrix is the assembled stiffness, which only
+    sets the convergence rate, not the fixed point.  Converged when max |ΣF| ≤ ``tolerance``
+    × ⟨F_N⟩ on non-rattlers.
     """
     from dataclasses import replace
+
+    import scipy.optimize as so
+    import scipy.sparse.linalg as spla
 
     from .assembly import assemble
     from .backbone import rattlers
     from .equilibrium import grain_forces
 
     law = packing.material.law
+    n = packing.n
+    scale = float(packing.radii.mean())
+
+    def energy(xflat):
+        p = replace(packing, positions=packing.box.wrap(xflat.reshape(n, 3) * scale))
+        c = find_contacts(p, max_overlap=1.0)
+        rs = reduced_radius(p.radii[c.i], p.radii[c.j])
+        force, _ = grain_forces(c, p.radii)
+        return float(np.sum(law.normal_energy(c.overlap, rs))), -force.ravel() * scale
+
     p = packing
-    for it in range(max_iterations):
+    if minimize_first:  # from far away (overlaps of any size): L-BFGS on the energy
+        e0 = energy(packing.positions.ravel() / scale)[0]
+        out = so.minimize(energy, packing.positions.ravel() / scale, jac=True, method="L-BFGS-B",
+                          options={"maxiter": 20000, "ftol": 1e-15 * max(e0, 1e-300), "gtol": 1e-30, "maxcor": 30})
+        p = replace(packing, positions=packing.box.wrap(out.x.reshape(n, 3) * scale))
+    res = np.inf
+    for _ in range(max_iterations):
         c = find_contacts(p)
         force, _ = grain_forces(c, p.radii)
         ratt = rattlers(c, p.n, True)
@@ -152,17 +173,14 @@ def relax_frictionless(packing: Packing, *, tolerance: float = 1e-12, max_iterat
             return replace(p, metadata={**p.metadata, "relaxed_force_residual": float(res)})
         system = assemble(p, c, law=law, rotations=False)
         keep = np.repeat(~ratt, 3)
-        keep[np.argmax(~ratt) * 3: np.argmax(~ratt) * 3 + 3] = False  # pin one grain
-        kk = system.K[keep][:, keep]
-        import scipy.sparse.linalg as spla
-
-        dx = np.zeros(3 * p.n)
-        dx[keep] = spla.spsolve(kk.tocsc(), force.ravel()[keep])
+        first = int(np.argmax(~ratt))
+        keep[3 * first: 3 * first + 3] = False  # pin one grain: no global translation
+        dx = np.zeros(3 * n)
+        dx[keep] = spla.spsolve(system.K[keep][:, keep].tocsc(), force.ravel()[keep])
         step = dx.reshape(-1, 3)
-        # limit the step to a fraction of the smallest overlap so contacts do not jump
-        hmin = c.overlap.mean()
+        hmean = c.overlap.mean()
         smax = np.abs(step).max()
-        if smax > 0.5 * hmin:
-            step *= 0.5 * hmin / smax
-        p = replace(p, positions=p.positions + step).wrapped()
-    raise ConvergenceError(f"relax_frictionless: force residual {res:.2e} after {max_iterations} iterations")
+        if smax > 0.5 * hmean:  # keep the step within the overlaps so contacts do not jump
+            step *= 0.5 * hmean / smax
+        p = replace(p, positions=p.box.wrap(p.positions + step))
+    raise ConvergenceError(f"relax_frictionless: force residual {res:.2e} after {max_iterations} Newton iterations")

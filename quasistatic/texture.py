@@ -93,8 +93,9 @@ def _check_normals(normals) -> np.ndarray:
 def fabric_tensors(normals) -> tuple[np.ndarray, np.ndarray]:
     """F2 = ⟨n⊗n⟩ (3, 3) and F4 = ⟨n⊗n⊗n⊗n⟩ (3, 3, 3, 3) of unit ``normals`` (n, 3)."""
     n = _check_normals(normals)
-    f2 = np.einsum("ci,cj->ij", n, n) / n.shape[0]
-    f4 = np.einsum("ci,cj,ck,cl->ijkl", n, n, n, n, optimize=True) / n.shape[0]
+    nn = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)
+    f2 = (n.T @ n) / n.shape[0]
+    f4 = ((nn.T @ nn) / n.shape[0]).reshape(3, 3, 3, 3)
     return f2, f4
 
 

@@ -1,0 +1,626 @@
+"""numba kernels of the MD engine: the only module of quasistatic that imports numba.
+
+Everything here works on plain arrays and scalars; :mod:`quasistatic.md.engine` validates,
+unpacks, calls and repacks.  Conventions (docs/md.md):
+
+* grains carry fractional coordinates ``s`` (N, 3); Cartesian ``r = H s``; the cell
+  matrix ``H`` (3, 3) has the cell vectors as columns.  The cell deforms with the velocity
+  gradient ``L`` (diagonal here), ``H ← (I + L dt) H``, which moves every grain affinely;
+  ``v`` (N, 3) is the velocity *relative to that affine field* (m/s), ``w`` the spin (rad/s).
+* pair ``p`` of the (half) neighbour list joins ``pi[p]`` to the image ``pk[p]`` of
+  ``pj[p]``: ``l = H (s_j + k − s_i)``; the force ``F_N n + F_T`` is exerted by i on j.
+* per-pair history: ``ft`` (P, 3) the tangential spring force (by i on j), ``nold``
+  (P, 3) the normal at the previous evaluation, ``hold`` (P,) the overlap there (0 when
+  the pair was not in contact).
+* integration: leapfrog (kick, cell update, drift, forces); the forces at step n use the
+  half-step velocities, so the tangential increment ``K_T v_t dt`` is exactly the relative
+  displacement of the contact points between the two positions.
+
+Laws: ``law = 0`` Hertz–Mindlin, with ``c1 = (4/3) E*``, ``c2 = 2 E*``, ``c3 = 8 G*``
+(F_N = c1 a h, K_N = c2 a, K_T = c3 a, a = √(R* h)); ``law = 1`` linear with ``c1 = c2 = kn``,
+``c3 = kt``.  These reproduce :class:`quasistatic.laws.HertzMindlin` and ``Linear``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# indices of the scalar output array of compute_forces / run_steps
+O_SIG = 0  # 9 entries: Σ_c f ⊗ l (row-major), N·m
+O_MOD = 9  # 3 entries: Σ_c K_N (n_a l_a)², affine uniaxial stiffness × V, N·m
+O_BMOD = 12  # Σ_c K_N |l|²  (= 9 V B_affine), N·m
+O_EEL = 13  # elastic energy of the contacts, J
+O_NC = 14  # number of contacts (h > 0)
+O_SUMFN = 15  # Σ elastic F_N, N
+O_HMAX = 16  # max overlap, m
+O_SIGK = 17  # 9 entries: Σ m v ⊗ v, kinetic part × V, J
+O_EKIN = 26  # kinetic energy (translation + rotation, peculiar velocities), J
+O_POWER = 27  # F·v + T·ω (FIRE), W
+N_OUT = 28
+
+# indices of the float parameter array of run_steps
+P_DT, P_C1, P_C2, P_C3, P_MU, P_ZETA, P_SKIN, P_RMAX = 0, 1, 2, 3, 4, 5, 6, 7
+P_TAU, P_RATECAP, P_VOL = 8, 9, 10  # controller: response time (s), |L_aa| cap (1/s)
+P_TARGET = 11  # 3 entries: target stresses (Pa, compression positive)
+P_RATE = 14  # 3 entries: prescribed L_aa (1/s) on axes not stress-controlled
+P_FIRE = 17  # FIRE: dt_max, dt_min, f_inc, f_dec, alpha0, f_alpha, n_min  (7 entries)
+N_PAR = 24
+# integer parameter array
+I_LAW, I_ISO, I_FIRE = 0, 1, 2
+I_AXIS = 3  # 3 entries: 1 = stress-controlled axis, 0 = prescribed rate
+N_IPAR = 6
+
+
+@njit(cache=True, fastmath=True)
+def law_eval(law, c1, c2, c3, h, rs):
+    """(F_N, K_N, K_T) of one contact of overlap h (m) and reduced radius rs (m)."""
+    if law == 0:
+        a = math.sqrt(rs * h)
+        return c1 * a * h, c2 * a, c3 * a
+    return c1 * h, c1, c3
+
+
+# ------------------------------------------------------------------------ neighbour list
+@njit(cache=True)
+def wrap_fractional(s, shift):
+    """Map s (N, 3) into [0, 1) in place; shift (N, 3) int receives the integers removed."""
+    n = s.shape[0]
+    for i in range(n):
+        for a in range(3):
+            f = math.floor(s[i, a])
+            shift[i, a] = np.int64(f)
+            s[i, a] -= f
+            if s[i, a] >= 1.0:  # s within an ulp below an integer
+                s[i, a] -= 1.0
+                shift[i, a] += 1
+            elif s[i, a] < 0.0:
+                s[i, a] = 0.0
+
+
+@njit(cache=True, fastmath=True)
+def build_pairs(s, rad, H, skin, ncell, pi, pj, pk):
+    """Half neighbour list: pairs (i < j, image k) with |H (s_j + k − s_i)| < R_i + R_j + skin.
+
+    ``s`` must be wrapped into [0, 1).  ``ncell`` (3,) int: cells per axis of the cell list
+    (each at least as wide as the largest cutoff), or 0 to use the all-pairs search over the
+    27 neighbouring images (small cells).  Returns the number of pairs, or −1 when the
+    output arrays are too short (the caller enlarges them and calls again).
+    """
+    n = s.shape[0]
+    cap = pi.shape[0]
+    npair = 0
+    if ncell[0] == 0:
+        for i in range(n):
+            for j in range(i + 1, n):
+                cut = rad[i] + rad[j] + skin
+                for kx in range(-1, 2):
+                    for ky in range(-1, 2):
+                        for kz in range(-1, 2):
+                            dx = s[j, 0] - s[i, 0] + kx
+                            dy = s[j, 1] - s[i, 1] + ky
+                            dz = s[j, 2] - s[i, 2] + kz
+                            lx = H[0, 0] * dx + H[0, 1] * dy + H[0, 2] * dz
+                            ly = H[1, 0] * dx + H[1, 1] * dy + H[1, 2] * dz
+                            lz = H[2, 0] * dx + H[2, 1] * dy + H[2, 2] * dz
+                            if lx * lx + ly * ly + lz * lz < cut * cut:
+                                if npair >= cap:
+                                    return -1
+                                pi[npair] = i
+                                pj[npair] = j
+                                pk[npair, 0] = kx
+                                pk[npair, 1] = ky
+                                pk[npair, 2] = kz
+                                npair += 1
+        return npair
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    ntot = nx * ny * nz
+    head = np.full(ntot, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    cx = np.empty(n, np.int64)
+    cy = np.empty(n, np.int64)
+    cz = np.empty(n, np.int64)
+    for i in range(n):
+        a = min(int(s[i, 0] * nx), nx - 1)
+        b = min(int(s[i, 1] * ny), ny - 1)
+        c = min(int(s[i, 2] * nz), nz - 1)
+        cx[i] = a
+        cy[i] = b
+        cz[i] = c
+        cid = (a * ny + b) * nz + c
+        nxt[i] = head[cid]
+        head[cid] = i
+    for i in range(n):
+        for ox in range(-1, 2):
+            a = cx[i] + ox
+            kx = 0
+            if a < 0:
+                a += nx
+                kx = -1
+            elif a >= nx:
+                a -= nx
+                kx = 1
+            for oy in range(-1, 2):
+                b = cy[i] + oy
+                ky = 0
+                if b < 0:
+                    b += ny
+                    ky = -1
+                elif b >= ny:
+                    b -= ny
+                    ky = 1
+                for oz in range(-1, 2):
+                    c = cz[i] + oz
+                    kz = 0
+                    if c < 0:
+                        c += nz
+                        kz = -1
+                    elif c >= nz:
+                        c -= nz
+                        kz = 1
+                    j = head[(a * ny + b) * nz + c]
+                    while j >= 0:
+                        if j > i:
+                            dx = s[j, 0] - s[i, 0] + kx
+                            dy = s[j, 1] - s[i, 1] + ky
+                            dz = s[j, 2] - s[i, 2] + kz
+                            lx = H[0, 0] * dx + H[0, 1] * dy + H[0, 2] * dz
+                            ly = H[1, 0] * dx + H[1, 1] * dy + H[1, 2] * dz
+                            lz = H[2, 0] * dx + H[2, 1] * dy + H[2, 2] * dz
+                            cut = rad[i] + rad[j] + skin
+                            if lx * lx + ly * ly + lz * lz < cut * cut:
+                                if npair >= cap:
+                                    return -1
+                                pi[npair] = i
+                                pj[npair] = j
+                                pk[npair, 0] = kx
+                                pk[npair, 1] = ky
+                                pk[npair, 2] = kz
+                                npair += 1
+                        j = nxt[j]
+    return npair
+
+
+@njit(cache=True)
+def transfer_history(n, opi, opj, opk, oft, onold, ohold, onp, shift, pi, pj, pk, ft, nold, hold, npair):
+    """Carry the tangential history of the old pairs that are in contact onto the new list.
+
+    Old images are first corrected for the wrap ``shift`` (N, 3) applied since: the image
+    k of pair (i, j) becomes k + shift_j − shift_i.  Pairs are matched on (i, j, k) through
+    a CSR index of the new list by i.  Returns the number of old contacts not found (must
+    be 0: a contact always lies within the new cutoff).
+    """
+    start = np.zeros(n + 1, np.int64)
+    for p in range(npair):
+        start[pi[p] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    order = np.empty(npair, np.int64)
+    for p in range(npair):
+        order[fill[pi[p]]] = p
+        fill[pi[p]] += 1
+    for p in range(npair):
+        ft[p, 0] = 0.0
+        ft[p, 1] = 0.0
+        ft[p, 2] = 0.0
+        hold[p] = 0.0
+    lost = 0
+    for q in range(onp):
+        if ohold[q] <= 0.0:
+            continue
+        i = opi[q]
+        j = opj[q]
+        k0 = opk[q, 0] + shift[j, 0] - shift[i, 0]
+        k1 = opk[q, 1] + shift[j, 1] - shift[i, 1]
+        k2 = opk[q, 2] + shift[j, 2] - shift[i, 2]
+        found = False
+        for r in range(start[i], start[i + 1]):
+            p = order[r]
+            if pj[p] == j and pk[p, 0] == k0 and pk[p, 1] == k1 and pk[p, 2] == k2:
+                for a in range(3):
+                    ft[p, a] = oft[q, a]
+                    nold[p, a] = onold[q, a]
+                hold[p] = ohold[q]
+                found = True
+                break
+        if not found:
+            lost += 1
+    return lost
+
+
+# ------------------------------------------------------------------------ forces
+@njit(cache=True, fastmath=True)
+def compute_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
+                   law, c1, c2, c3, mu, zeta, dt, update, F, T, cnt, out):
+    """Contact forces F (N, 3) N and torques T (N, 3) N·m on all grains.
+
+    ``update = 1``: advance the tangential springs by the relative displacement of the
+    contact points during ``dt`` (transport with the contact frame, rescaling on unloading,
+    Coulomb projection with the elastic F_N) and store the new frame; ``update = 0``: a
+    static evaluation with the stored springs (no damping if zeta = 0).  ``cnt`` (N,)
+    receives the contact counts; ``out`` the sums listed at the top of the module
+    (entries O_SIG … O_HMAX are reset here).
+    """
+    n = s.shape[0]
+    for i in range(n):
+        cnt[i] = 0
+        for a in range(3):
+            F[i, a] = 0.0
+            T[i, a] = 0.0
+    for q in range(O_SIGK):
+        out[q] = 0.0
+    for p in range(npair):
+        i = pi[p]
+        j = pj[p]
+        dx = s[j, 0] - s[i, 0] + pk[p, 0]
+        dy = s[j, 1] - s[i, 1] + pk[p, 1]
+        dz = s[j, 2] - s[i, 2] + pk[p, 2]
+        lx = H[0, 0] * dx + H[0, 1] * dy + H[0, 2] * dz
+        ly = H[1, 0] * dx + H[1, 1] * dy + H[1, 2] * dz
+        lz = H[2, 0] * dx + H[2, 1] * dy + H[2, 2] * dz
+        d2 = lx * lx + ly * ly + lz * lz
+        rsum = rad[i] + rad[j]
+        if d2 >= rsum * rsum:
+            if update:
+                hold[p] = 0.0  # contact lost: the spring is forgotten
+                ft[p, 0] = 0.0
+                ft[p, 1] = 0.0
+                ft[p, 2] = 0.0
+            continue
+        d = math.sqrt(d2)
+        h = rsum - d
+        inv = 1.0 / d
+        nx = lx * inv
+        ny = ly * inv
+        nz = lz * inv
+        rs = rad[i] * rad[j] / rsum
+        fne, kn, kt = law_eval(law, c1, c2, c3, h, rs)
+        li = rad[i] - 0.5 * h
+        lj = rad[j] - 0.5 * h
+        # relative velocity of the contact point on j with respect to that on i
+        ox = li * w[i, 0] + lj * w[j, 0]
+        oy = li * w[i, 1] + lj * w[j, 1]
+        oz = li * w[i, 2] + lj * w[j, 2]
+        vx = L[0, 0] * lx + L[0, 1] * ly + L[0, 2] * lz + v[j, 0] - v[i, 0] - (oy * nz - oz * ny)
+        vy = L[1, 0] * lx + L[1, 1] * ly + L[1, 2] * lz + v[j, 1] - v[i, 1] - (oz * nx - ox * nz)
+        vz = L[2, 0] * lx + L[2, 1] * ly + L[2, 2] * lz + v[j, 2] - v[i, 2] - (ox * ny - oy * nx)
+        vn = vx * nx + vy * ny + vz * nz  # = −dh/dt
+        fn = fne
+        if zeta > 0.0:
+            ms = mass[i] * mass[j] / (mass[i] + mass[j])
+            fn -= zeta * 2.0 * math.sqrt(ms * kn) * vn
+        tx = ft[p, 0]
+        ty = ft[p, 1]
+        tz = ft[p, 2]
+        if update:
+            if hold[p] > 0.0:
+                t0 = math.sqrt(tx * tx + ty * ty + tz * tz)
+                if t0 > 0.0:
+                    # transport with the contact frame: the rotation taking n_old to n
+                    # (Rodrigues, exact: t' = c t + k × t + k (k·t)/(1 + c), k = n_old × n,
+                    # c = n_old·n), then the pair's mean spin about n, ½((ω_i + ω_j)·n) dt;
+                    # i.e. Ω = n × dn + ½((ω_i + ω_j)·n) n dt to first order
+                    qx = nold[p, 0]
+                    qy = nold[p, 1]
+                    qz = nold[p, 2]
+                    kx = qy * nz - qz * ny
+                    ky = qz * nx - qx * nz
+                    kz = qx * ny - qy * nx
+                    cc = qx * nx + qy * ny + qz * nz
+                    kt_ = (kx * tx + ky * ty + kz * tz) / (1.0 + cc)
+                    rx = cc * tx + (ky * tz - kz * ty) + kx * kt_
+                    ry = cc * ty + (kz * tx - kx * tz) + ky * kt_
+                    rz = cc * tz + (kx * ty - ky * tx) + kz * kt_
+                    sp = 0.5 * dt * ((w[i, 0] + w[j, 0]) * nx + (w[i, 1] + w[j, 1]) * ny + (w[i, 2] + w[j, 2]) * nz)
+                    ux = rx + sp * (ny * rz - nz * ry)
+                    uy = ry + sp * (nz * rx - nx * rz)
+                    uz = rz + sp * (nx * ry - ny * rx)
+                    # re-project on the tangent plane (round-off) and keep |F_T|
+                    tn = ux * nx + uy * ny + uz * nz
+                    rx = ux - tn * nx
+                    ry = uy - tn * ny
+                    rz = uz - tn * nz
+                    t1 = math.sqrt(rx * rx + ry * ry + rz * rz)
+                    sc = t0 / t1 if t1 > 0.0 else 0.0  # a rigid rotation keeps |F_T|
+                    if law == 0 and h < hold[p]:
+                        sc *= math.sqrt(h / hold[p])  # K_T(h)/K_T(h_old): unloading creates no energy
+                    tx = rx * sc
+                    ty = ry * sc
+                    tz = rz * sc
+            else:
+                tx = 0.0
+                ty = 0.0
+                tz = 0.0
+            # dF_T = −K_T δ_T: the force by i on j opposes the sliding of j relative to i
+            kdt = kt * dt
+            tx -= kdt * (vx - vn * nx)
+            ty -= kdt * (vy - vn * ny)
+            tz -= kdt * (vz - vn * nz)
+            tm = math.sqrt(tx * tx + ty * ty + tz * tz)
+            lim = mu * fne
+            if tm > lim:
+                sc = lim / tm if tm > 0.0 else 0.0
+                tx *= sc
+                ty *= sc
+                tz *= sc
+            ft[p, 0] = tx
+            ft[p, 1] = ty
+            ft[p, 2] = tz
+            nold[p, 0] = nx
+            nold[p, 1] = ny
+            nold[p, 2] = nz
+            hold[p] = h
+        fx = fn * nx + tx
+        fy = fn * ny + ty
+        fz = fn * nz + tz
+        F[j, 0] += fx
+        F[j, 1] += fy
+        F[j, 2] += fz
+        F[i, 0] -= fx
+        F[i, 1] -= fy
+        F[i, 2] -= fz
+        cx = ny * tz - nz * ty
+        cy = nz * tx - nx * tz
+        cz = nx * ty - ny * tx
+        T[i, 0] -= li * cx
+        T[i, 1] -= li * cy
+        T[i, 2] -= li * cz
+        T[j, 0] -= lj * cx
+        T[j, 1] -= lj * cy
+        T[j, 2] -= lj * cz
+        cnt[i] += 1
+        cnt[j] += 1
+        # stress (elastic + viscous force, the force actually carried), stiffness, energy
+        out[0] += fx * lx
+        out[1] += fx * ly
+        out[2] += fx * lz
+        out[3] += fy * lx
+        out[4] += fy * ly
+        out[5] += fy * lz
+        out[6] += fz * lx
+        out[7] += fz * ly
+        out[8] += fz * lz
+        out[9] += kn * (nx * lx) ** 2
+        out[10] += kn * (ny * ly) ** 2
+        out[11] += kn * (nz * lz) ** 2
+        out[12] += kn * d2
+        if law == 0:
+            e = 0.4 * fne * h
+        else:
+            e = 0.5 * fne * h
+        if kt > 0.0:
+            e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
+        out[13] += e
+        out[14] += 1.0
+        out[15] += fne
+        if h > out[16]:
+            out[16] = h
+
+
+@njit(cache=True, fastmath=True)
+def kinetic(v, w, mass, inertia, out):
+    """Kinetic stress × V (Σ m v⊗v) and kinetic energy into ``out``."""
+    for q in range(9):
+        out[O_SIGK + q] = 0.0
+    ek = 0.0
+    for i in range(v.shape[0]):
+        m = mass[i]
+        for a in range(3):
+            for b in range(3):
+                out[O_SIGK + 3 * a + b] += m * v[i, a] * v[i, b]
+        ek += 0.5 * m * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+        ek += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+    out[O_EKIN] = ek
+
+
+@njit(cache=True, fastmath=True)
+def control_rates(out, par, ipar, L):
+    """Diagonal velocity gradient L (1/s) of the cell from the current stress.
+
+    Stress-controlled axis a: L_aa = (σ_aa − σ*_a) / (M_a τ), M_a the affine stiffness
+    estimate (Pa), τ the response time; isotropic mode: the same L for the three axes from
+    P and the affine bulk modulus, L = (P − P*) / (3 B τ).  |L_aa| ≤ rate cap, which is also
+    the rate when no contact carries load (M = 0).  Other axes: prescribed L_aa.
+    """
+    vol = par[P_VOL]
+    tau = par[P_TAU]
+    cap = par[P_RATECAP]
+    for a in range(3):
+        for b in range(3):
+            L[a, b] = 0.0
+    if ipar[I_ISO]:
+        p = 0.0
+        for a in range(3):
+            p += (out[O_SIG + 4 * a] + out[O_SIGK + 4 * a]) / (3.0 * vol)
+        bmod = out[O_BMOD] / (9.0 * vol)
+        err = p - par[P_TARGET]
+        if bmod > 0.0:
+            r = err / (3.0 * bmod * tau)
+        else:
+            r = -cap if err < 0.0 else cap
+        r = max(-cap, min(cap, r))
+        for a in range(3):
+            L[a, a] = r
+        return
+    for a in range(3):
+        if ipar[I_AXIS + a]:
+            sig = (out[O_SIG + 4 * a] + out[O_SIGK + 4 * a]) / vol
+            mod = out[O_MOD + a] / vol
+            err = sig - par[P_TARGET + a]
+            if mod > 0.0:
+                r = err / (mod * tau)
+            else:
+                r = -cap if err < 0.0 else cap
+            L[a, a] = max(-cap, min(cap, r))
+        else:
+            L[a, a] = par[P_RATE + a]
+
+
+@njit(cache=True, fastmath=True)
+def run_steps(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, Fref,
+              pi, pj, pk, ft, nold, hold, npair, cnt, par, ipar, fire, out):
+    """Advance up to ``nsteps`` leapfrog steps; stop early when the neighbour list expires.
+
+    On entry F, T are the forces at the current positions and ``out`` holds their sums.
+    ``Fref`` (3, 3) = H_ref⁻¹ of the cell at the last rebuild; ``sref`` the positions then.
+    ``fire`` (4,): [dt, alpha, n_positive, active]; with ``ipar[I_FIRE]`` the FIRE rules
+    (mass-weighted mixing, quench on negative power, dt adaptation) act on the velocities.
+    Returns the number of steps done (a step ends with forces at its new positions) and
+    sets ``fire[3] = 1`` when a rebuild is needed before the next step.
+    """
+    n = s.shape[0]
+    law = ipar[I_LAW]
+    skin = par[P_SKIN]
+    rcut = 2.0 * par[P_RMAX] + skin
+    fire[3] = 0.0
+    for step in range(nsteps):
+        dt = fire[0]
+        if ipar[I_FIRE]:
+            pw = 0.0
+            vv = 0.0
+            ff = 0.0
+            for i in range(n):
+                for a in range(3):
+                    pw += F[i, a] * v[i, a] + T[i, a] * w[i, a]
+                    vv += mass[i] * v[i, a] ** 2 + inertia[i] * w[i, a] ** 2
+                    ff += F[i, a] ** 2 / mass[i] + T[i, a] ** 2 / inertia[i]
+            out[O_POWER] = pw
+            if pw > 0.0:
+                alpha = fire[1]
+                c = alpha * math.sqrt(vv / ff) if ff > 0.0 else 0.0
+                for i in range(n):
+                    for a in range(3):
+                        v[i, a] = (1.0 - alpha) * v[i, a] + c * F[i, a] / mass[i]
+                        w[i, a] = (1.0 - alpha) * w[i, a] + c * T[i, a] / inertia[i]
+                fire[2] += 1.0
+                if fire[2] > par[P_FIRE + 6]:
+                    fire[0] = min(fire[0] * par[P_FIRE + 2], par[P_FIRE + 0])
+                    fire[1] = alpha * par[P_FIRE + 5]
+            else:
+                fire[2] = 0.0
+                fire[0] = max(fire[0] * par[P_FIRE + 3], par[P_FIRE + 1])
+                fire[1] = par[P_FIRE + 4]
+                for i in range(n):
+                    for a in range(3):
+                        v[i, a] = 0.0
+                        w[i, a] = 0.0
+            dt = fire[0]
+        # kick
+        for i in range(n):
+            im = dt / mass[i]
+            ii = dt / inertia[i]
+            for a in range(3):
+                v[i, a] += F[i, a] * im
+                w[i, a] += T[i, a] * ii
+        kinetic(v, w, mass, inertia, out)
+        # cell: H ← (I + L dt) H, L diagonal
+        control_rates(out, par, ipar, L)
+        for a in range(3):
+            g = 1.0 + L[a, a] * dt
+            for b in range(3):
+                H[a, b] *= g
+            for b in range(3):
+                Hinv[b, a] /= g
+        par[P_VOL] = (H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+                      - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+                      + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0]))
+        # drift (fractional), and the largest displacement since the last rebuild
+        dmax2 = 0.0
+        for i in range(n):
+            for a in range(3):
+                s[i, a] += (Hinv[a, 0] * v[i, 0] + Hinv[a, 1] * v[i, 1] + Hinv[a, 2] * v[i, 2]) * dt
+            ex = s[i, 0] - sref[i, 0]
+            ey = s[i, 1] - sref[i, 1]
+            ez = s[i, 2] - sref[i, 2]
+            ux = H[0, 0] * ex + H[0, 1] * ey + H[0, 2] * ez
+            uy = H[1, 0] * ex + H[1, 1] * ey + H[1, 2] * ez
+            uz = H[2, 0] * ex + H[2, 1] * ey + H[2, 2] * ez
+            u2 = ux * ux + uy * uy + uz * uz
+            if u2 > dmax2:
+                dmax2 = u2
+        # affine part: ‖H H_ref⁻¹ − I‖_F bounds the stretch of any pair
+        e2 = 0.0
+        for a in range(3):
+            for b in range(3):
+                x = H[a, 0] * Fref[0, b] + H[a, 1] * Fref[1, b] + H[a, 2] * Fref[2, b]
+                if a == b:
+                    x -= 1.0
+                e2 += x * x
+        if 2.0 * math.sqrt(dmax2) + math.sqrt(e2) * rcut >= skin:
+            fire[3] = 1.0  # forces at these positions need a fresh list
+            return step + 1
+        compute_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
+                       law, par[P_C1], par[P_C2], par[P_C3], par[P_MU], par[P_ZETA], dt, 1, F, T, cnt, out)
+    return nsteps
+
+
+@njit(cache=True)
+def rsa_fill(s, rad, H, cand, start, n_target, ncell):
+    """Random sequential addition: grains start..n_target−1 of ``rad`` placed at candidate
+    fractional positions ``cand`` (M, 3) that overlap no grain already placed.
+
+    Uses a cell grid (``ncell`` per axis, cells at least one diameter wide).  Returns the
+    number of grains placed in total (≤ n_target) after trying all candidates.
+    """
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    ntot = nx * ny * nz
+    head = np.full(ntot, -1, np.int64)
+    nxt = np.full(s.shape[0], -1, np.int64)
+    for i in range(start):
+        a = min(int(s[i, 0] * nx), nx - 1)
+        b = min(int(s[i, 1] * ny), ny - 1)
+        c = min(int(s[i, 2] * nz), nz - 1)
+        cid = (a * ny + b) * nz + c
+        nxt[i] = head[cid]
+        head[cid] = i
+    placed = start
+    for q in range(cand.shape[0]):
+        if placed >= n_target:
+            break
+        x = cand[q, 0]
+        y = cand[q, 1]
+        z = cand[q, 2]
+        r = rad[placed]
+        a0 = min(int(x * nx), nx - 1)
+        b0 = min(int(y * ny), ny - 1)
+        c0 = min(int(z * nz), nz - 1)
+        ok = True
+        for ox in range(-1, 2):
+            if not ok:
+                break
+            for oy in range(-1, 2):
+                if not ok:
+                    break
+                for oz in range(-1, 2):
+                    a = (a0 + ox) % nx
+                    b = (b0 + oy) % ny
+                    c = (c0 + oz) % nz
+                    j = head[(a * ny + b) * nz + c]
+                    while j >= 0:
+                        dx = s[j, 0] - x
+                        dy = s[j, 1] - y
+                        dz = s[j, 2] - z
+                        dx -= round(dx)
+                        dy -= round(dy)
+                        dz -= round(dz)
+                        lx = H[0, 0] * dx + H[0, 1] * dy + H[0, 2] * dz
+                        ly = H[1, 0] * dx + H[1, 1] * dy + H[1, 2] * dz
+                        lz = H[2, 0] * dx + H[2, 1] * dy + H[2, 2] * dz
+                        if lx * lx + ly * ly + lz * lz < (r + rad[j]) ** 2:
+                            ok = False
+                            break
+                        j = nxt[j]
+                    if not ok:
+                        break
+        if ok:
+            s[placed, 0] = x
+            s[placed, 1] = y
+            s[placed, 2] = z
+            cid = (a0 * ny + b0) * nz + c0
+            nxt[placed] = head[cid]
+            head[cid] = placed
+            placed += 1
+    return placed

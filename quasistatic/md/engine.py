@@ -1,0 +1,435 @@
+"""The MD engine: spheres in a deformable periodic cell, state held in arrays.
+
+:class:`Engine` owns the mutable state (fractional positions, peculiar velocities, spins,
+the cell, the neighbour list with the tangential springs) and calls the kernels of
+:mod:`quasistatic.md._kernels`.  It knows nothing of protocols: those live in
+:mod:`quasistatic.md.protocol`.  Conventions: docs/md.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..backbone import coordination_backbone, rattlers
+from ..box import Box
+from ..errors import InputError
+from ..laws import HertzMindlin, Law, Linear, is_frictionless
+from ..packing import ContactForces, Material, Packing
+from . import _kernels as K
+
+
+def law_constants(law: Law) -> tuple[int, float, float, float]:
+    """(law code, c1, c2, c3) of the kernels for a core law (see _kernels docstring)."""
+    if isinstance(law, HertzMindlin):
+        return 0, 4.0 / 3.0 * law.e_star, 2.0 * law.e_star, 8.0 * law.g_star
+    if isinstance(law, Linear):
+        return 1, float(law.kn), float(law.kn), float(law.kt)
+    raise InputError(f"md: unsupported contact law {type(law).__name__}")
+
+
+class _Pairs:
+    """Duck-typed (i, j) contact list for quasistatic.backbone.rattlers."""
+
+    def __init__(self, i, j):
+        self.i, self.j = i, j
+
+    def __len__(self):
+        return int(self.i.shape[0])
+
+
+@dataclass(frozen=True)
+class Check:
+    """Static state of the engine (elastic forces only, no damping).
+
+    force_residual: max |ΣF| over non-rattlers / ⟨F_N⟩; torque_residual: max |ΣΓ| /
+    (⟨F_N⟩ ⟨d⟩); stress (3, 3) Pa contact part, compression positive; pressure Pa;
+    kinetic: E_kin / E_elastic; z = 2 N_c / N; zstar (backbone); rattler_fraction; phi.
+    """
+
+    force_residual: float
+    torque_residual: float
+    stress: np.ndarray
+    pressure: float
+    kinetic: float
+    mean_normal_force: float
+    z: float
+    zstar: float
+    rattler_fraction: float
+    phi: float
+    n_contacts: int
+
+
+class Engine:
+    """Mutable MD state of N spheres in a periodic cell.
+
+    Parameters
+    ----------
+    positions : (N, 3) m;  radii : (N,) m;  box : Box;  law : HertzMindlin or Linear;
+    density : kg/m³;  zeta : normal damping, fraction of critical;  skin : neighbour-list
+    skin (m, default 0.15 × mean diameter);  contact_forces : optional tangential springs.
+    """
+
+    def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
+                 zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None):
+        pos = np.ascontiguousarray(positions, dtype=float)
+        rad = np.ascontiguousarray(radii, dtype=float)
+        n = rad.shape[0]
+        if pos.shape != (n, 3):
+            raise InputError(f"md: positions must have shape ({n}, 3), got {pos.shape}")
+        if n < 2:
+            raise InputError("md: need at least two grains")
+        self.n = n
+        self.radii = rad.copy()
+        self.density = float(density)
+        self.mass = self.density * 4.0 / 3.0 * math.pi * rad**3
+        self.inertia = 0.4 * self.mass * rad**2
+        self.H = np.array(box.matrix, dtype=float)
+        self.Hinv = np.linalg.inv(self.H)
+        self.L = np.zeros((3, 3))
+        self.s = np.ascontiguousarray(pos @ self.Hinv.T)
+        self.v = np.zeros((n, 3))
+        self.w = np.zeros((n, 3))
+        self.F = np.zeros((n, 3))
+        self.T = np.zeros((n, 3))
+        self.cnt = np.zeros(n, np.int64)
+        self.out = np.zeros(K.N_OUT)
+        self.par = np.zeros(K.N_PAR)
+        self.ipar = np.zeros(K.N_IPAR, np.int64)
+        self.dyn = np.zeros(4)  # [dt, FIRE alpha, FIRE n_positive, rebuild flag]
+        d = 2.0 * float(rad.mean())
+        self.skin = 0.15 * d if skin is None else float(skin)
+        if not self.skin > 0:
+            raise InputError(f"md: skin must be positive, got {skin!r}")
+        self.par[K.P_SKIN] = self.skin
+        self.par[K.P_RMAX] = float(rad.max())
+        self.par[K.P_VOL] = float(np.linalg.det(self.H))
+        self.par[K.P_FIRE:K.P_FIRE + 7] = [0, 0, 1.1, 0.5, 0.1, 0.99, 5]
+        self.set_law(law)
+        self.set_damping(zeta)
+        self.step = 0
+        self.time = 0.0
+        self.n_rebuilds = 0
+        self.cap = max(64, 12 * n)
+        self._alloc_pairs(self.cap)
+        self.npair = 0
+        self.set_fixed_cell()
+        self._rebuild(initial_forces=contact_forces, update=0)
+
+    # ------------------------------------------------------------------ settings
+    def set_law(self, law: Law) -> None:
+        code, c1, c2, c3 = law_constants(law)
+        self.law = law
+        self.ipar[K.I_LAW] = code
+        self.par[[K.P_C1, K.P_C2, K.P_C3, K.P_MU]] = [c1, c2, c3, law.mu]
+
+    def set_damping(self, zeta: float) -> None:
+        zeta = float(zeta)
+        if not 0.0 <= zeta < 1.0:
+            raise InputError(f"md: damping zeta must lie in [0, 1), got {zeta!r}")
+        self.zeta = zeta
+        self.par[K.P_ZETA] = zeta
+
+    def set_dt(self, dt: float) -> None:
+        if not dt > 0:
+            raise InputError(f"md: time step must be positive, got {dt!r}")
+        self.dt = float(dt)
+        self.dyn[0] = self.dt
+
+    def set_fixed_cell(self) -> None:
+        """No cell motion (constant volume and shape)."""
+        self.ipar[K.I_ISO] = 0
+        self.ipar[K.I_AXIS:K.I_AXIS + 3] = 0
+        self.par[K.P_RATE:K.P_RATE + 3] = 0.0
+        self.par[K.P_TAU] = 1.0
+        self.par[K.P_RATECAP] = 0.0
+
+    def set_pressure_control(self, pressure: float, tau: float, rate_cap: float) -> None:
+        """Isotropic control: L = (P − P*) / (3 B_aff τ), |L| ≤ rate_cap (1/s)."""
+        self.ipar[K.I_ISO] = 1
+        self.par[K.P_TARGET:K.P_TARGET + 3] = float(pressure)
+        self.par[K.P_TAU] = float(tau)
+        self.par[K.P_RATECAP] = float(rate_cap)
+
+    def set_axis_control(self, stress, controlled, rates, tau: float, rate_cap: float) -> None:
+        """Per-axis control: stress-controlled axes (bool (3,)) follow targets ``stress`` (3,) Pa
+        with L_aa = (σ_aa − σ*_a)/(M_a τ); the others get the prescribed ``rates`` (3,) 1/s."""
+        self.ipar[K.I_ISO] = 0
+        self.ipar[K.I_AXIS:K.I_AXIS + 3] = np.asarray(controlled, dtype=bool).astype(np.int64)
+        self.par[K.P_TARGET:K.P_TARGET + 3] = np.asarray(stress, dtype=float)
+        self.par[K.P_RATE:K.P_RATE + 3] = np.asarray(rates, dtype=float)
+        self.par[K.P_TAU] = float(tau)
+        self.par[K.P_RATECAP] = float(rate_cap)
+
+    def set_fire(self, active: bool, dt_max_factor: float = 2.0) -> None:
+        """FIRE velocity rules on (True) or plain damped MD (False); dt bounded by
+        [0.02, dt_max_factor] × the reference step."""
+        self.ipar[K.I_FIRE] = int(bool(active))
+        self.par[K.P_FIRE] = dt_max_factor * self.dt
+        self.par[K.P_FIRE + 1] = 0.02 * self.dt
+        self.dyn[0] = self.dt
+        self.dyn[1] = self.par[K.P_FIRE + 4]
+        self.dyn[2] = 0.0
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def box(self) -> Box:
+        return Box(self.H.copy())
+
+    @property
+    def volume(self) -> float:
+        return float(np.linalg.det(self.H))
+
+    @property
+    def phi(self) -> float:
+        return float(4.0 / 3.0 * math.pi * np.sum(self.radii**3)) / self.volume
+
+    @property
+    def mean_diameter(self) -> float:
+        return 2.0 * float(self.radii.mean())
+
+    def inertial_time(self, pressure: float) -> float:
+        """√(m/(P d)) with the mean mass and diameter, s."""
+        return math.sqrt(float(self.mass.mean()) / (pressure * self.mean_diameter))
+
+    def collision_time(self, pressure: float) -> float:
+        """τ_c = π √(m*/K_N): m* = half the smallest mass; K_N the tangent stiffness of the
+        largest of (the current overlaps, the overlap carrying P ⟨d⟩²), s."""
+        ms = 0.5 * float(self.mass.min())
+        law = self.law
+        if isinstance(law, Linear):
+            kn = law.kn
+        else:
+            rs = 0.5 * float(self.radii.min())
+            h = float(law.overlap_for_force(pressure * self.mean_diameter**2, rs))
+            h = max(h, float(self.out[K.O_HMAX]))
+            kn = float(law.normal_stiffness(h, rs))
+        return math.pi * math.sqrt(ms / kn)
+
+    def stress(self, kinetic: bool = True) -> np.ndarray:
+        """Current stress (3, 3) Pa, compression positive (contact + kinetic part)."""
+        sig = self.out[K.O_SIG:K.O_SIG + 9].reshape(3, 3).copy()
+        if kinetic:
+            sig += self.out[K.O_SIGK:K.O_SIGK + 9].reshape(3, 3)
+        return sig / self.volume
+
+    @property
+    def kinetic_energy(self) -> float:
+        return float(0.5 * np.sum(self.mass[:, None] * self.v**2) + 0.5 * np.sum(self.inertia[:, None] * self.w**2))
+
+    @property
+    def elastic_energy(self) -> float:
+        return float(self.out[K.O_EEL])
+
+    # ------------------------------------------------------------------ neighbour list
+    def _alloc_pairs(self, cap: int) -> None:
+        self.pi = np.zeros(cap, np.int64)
+        self.pj = np.zeros(cap, np.int64)
+        self.pk = np.zeros((cap, 3), np.int64)
+        self.ft = np.zeros((cap, 3))
+        self.nold = np.zeros((cap, 3))
+        self.hold = np.zeros(cap)
+
+    def _ncell(self) -> np.ndarray:
+        widths = 1.0 / np.linalg.norm(self.Hinv, axis=1)
+        rc = 2.0 * self.radii.max() + self.skin
+        if widths.min() <= rc:
+            raise InputError(
+                f"md: cell width {widths.min():.4g} m is not larger than the cutoff 2 R_max + skin = {rc:.4g} m; "
+                "use a larger cell or a smaller skin"
+            )
+        nc = np.floor(widths / rc).astype(np.int64)
+        if nc.min() < 3:
+            return np.zeros(3, np.int64)  # all-pairs search over 27 images
+        return nc
+
+    def _rebuild(self, initial_forces: ContactForces | None = None, update: int = 1) -> None:
+        """Wrap positions, rebuild the neighbour list, carry the springs, recompute forces
+        (``update = 1``: the force evaluation of a step; 0: a static evaluation)."""
+        shift = np.zeros((self.n, 3), np.int64)
+        K.wrap_fractional(self.s, shift)
+        old = (self.pi, self.pj, self.pk, self.ft, self.nold, self.hold, self.npair)
+        ncell = self._ncell()
+        while True:
+            pi = np.zeros(self.cap, np.int64)
+            pj = np.zeros(self.cap, np.int64)
+            pk = np.zeros((self.cap, 3), np.int64)
+            npair = K.build_pairs(self.s, self.radii, self.H, self.skin, ncell, pi, pj, pk)
+            if npair >= 0:
+                break
+            self.cap *= 2
+        ft = np.zeros((self.cap, 3))
+        nold = np.zeros((self.cap, 3))
+        hold = np.zeros(self.cap)
+        if initial_forces is not None:
+            oi, oj, ok, oft, onold, ohold, onp = self._carried(initial_forces, shift)
+            shift0 = np.zeros_like(shift)
+            lost = K.transfer_history(self.n, oi, oj, ok, oft, onold, ohold, onp, shift0,
+                                      pi, pj, pk, ft, nold, hold, npair)
+        else:
+            lost = K.transfer_history(self.n, *old, shift, pi, pj, pk, ft, nold, hold, npair)
+        if lost and initial_forces is None:  # pragma: no cover - would be a bug of the list
+            raise RuntimeError(f"md: {lost} contacts lost at a neighbour-list rebuild")
+        self.pi, self.pj, self.pk, self.ft, self.nold, self.hold, self.npair = pi, pj, pk, ft, nold, hold, npair
+        self.sref = self.s.copy()
+        self.Fref = self.Hinv.copy()
+        self.n_rebuilds += 1
+        self._forces(update)
+
+    def _carried(self, cf: ContactForces, shift):
+        """Carried contact forces as an 'old pair list' in the wrapped frame (i < j)."""
+        i, j, k = cf.i.copy(), cf.j.copy(), cf.image.copy()
+        k = k + shift[j] - shift[i]
+        t = np.array(cf.tangential_force, dtype=float)
+        flip = i > j
+        i[flip], j[flip] = j[flip], i[flip].copy()
+        k[flip] = -k[flip]
+        t[flip] = -t[flip]
+        l = (self.s[j] - self.s[i] + k) @ self.H.T
+        d = np.linalg.norm(l, axis=1)
+        h = self.radii[i] + self.radii[j] - d
+        nrm = l / d[:, None]
+        t = t - np.sum(t * nrm, axis=1)[:, None] * nrm
+        return (np.ascontiguousarray(i), np.ascontiguousarray(j), np.ascontiguousarray(k), np.ascontiguousarray(t),
+                np.ascontiguousarray(nrm), np.ascontiguousarray(h), len(i))
+
+    def _forces(self, update: int) -> None:
+        K.compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
+                         self.ft, self.nold, self.hold, self.npair, self.ipar[K.I_LAW], self.par[K.P_C1],
+                         self.par[K.P_C2], self.par[K.P_C3], self.par[K.P_MU], self.par[K.P_ZETA], self.dyn[0],
+                         update, self.F, self.T, self.cnt, self.out)
+        K.kinetic(self.v, self.w, self.mass, self.inertia, self.out)
+
+    # ------------------------------------------------------------------ dynamics
+    def run(self, nsteps: int) -> None:
+        """Advance ``nsteps`` steps (rebuilding the neighbour list whenever it expires)."""
+        if not hasattr(self, "dt"):
+            raise InputError("md: set the time step (set_dt) before running")
+        done = 0
+        nsteps = int(nsteps)
+        while done < nsteps:
+            t0 = self.dyn[0]
+            k = K.run_steps(nsteps - done, self.s, self.v, self.w, self.F, self.T, self.radii, self.mass,
+                            self.inertia, self.H, self.Hinv, self.L, self.sref, self.Fref, self.pi, self.pj,
+                            self.pk, self.ft, self.nold, self.hold, self.npair, self.cnt, self.par, self.ipar,
+                            self.dyn, self.out)
+            done += k
+            self.step += k
+            # time: exact without FIRE; with FIRE the step varies (sum is approximate to the last call)
+            self.time += k * (t0 if not self.ipar[K.I_FIRE] else 0.5 * (t0 + self.dyn[0]))
+            if self.dyn[3]:
+                self._rebuild()
+
+    def rebuild(self) -> None:
+        """Force a neighbour-list rebuild (forces are recomputed statically)."""
+        self._rebuild(update=0)
+
+    def scale_positions(self, factor: float) -> None:
+        """Homothety of centres and cell by ``factor`` (radii unchanged); springs of the
+        contacts that open are dropped at the next force evaluation."""
+        self.H *= float(factor)
+        self.Hinv = np.linalg.inv(self.H)
+        self.par[K.P_VOL] = self.volume
+        self._rebuild(update=0)
+        opened = ~self.contact_mask()  # contacts that opened forget their springs
+        self.hold[:self.npair][opened] = 0.0
+        self.ft[:self.npair][opened] = 0.0
+
+    # ------------------------------------------------------------------ measurements
+    def contact_mask(self) -> np.ndarray:
+        """Boolean mask over the pair list: pairs overlapping now."""
+        npair = self.npair
+        i, j, k = self.pi[:npair], self.pj[:npair], self.pk[:npair]
+        l = (self.s[j] - self.s[i] + k) @ self.H.T
+        d = np.sqrt(np.einsum("ij,ij->i", l, l))
+        return d < self.radii[i] + self.radii[j]
+
+    def check(self, frictionless: bool | None = None) -> Check:
+        """Static equilibrium measures (elastic forces, springs unchanged, no damping).
+
+        ``frictionless`` selects the rattler rule (default: that of the current law); give
+        that of the final law when the assembly law differs.
+        """
+        fr = is_frictionless(self.law) if frictionless is None else frictionless
+        F = np.zeros_like(self.F)
+        T = np.zeros_like(self.T)
+        cnt = np.zeros_like(self.cnt)
+        out = self.out.copy()
+        K.compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
+                         self.ft, self.nold, self.hold, self.npair, self.ipar[K.I_LAW], self.par[K.P_C1],
+                         self.par[K.P_C2], self.par[K.P_C3], self.par[K.P_MU], 0.0, self.dyn[0], 0, F, T, cnt, out)
+        mask = self.contact_mask()
+        pairs = _Pairs(self.pi[:self.npair][mask], self.pj[:self.npair][mask])
+        ratt = rattlers(pairs, self.n, fr)
+        nc = len(pairs)
+        fmean = out[K.O_SUMFN] / nc if nc else 0.0
+        active = ~ratt
+        if fmean > 0 and active.any():
+            fres = float(np.sqrt(np.einsum("ij,ij->i", F[active], F[active])).max() / fmean)
+            tres = float(np.sqrt(np.einsum("ij,ij->i", T[active], T[active])).max() / (fmean * self.mean_diameter))
+        else:
+            fres = tres = math.inf
+        sig = out[K.O_SIG:K.O_SIG + 9].reshape(3, 3) / self.volume
+        eel = out[K.O_EEL]
+        ek = self.kinetic_energy
+        kin = ek / eel if eel > 0 else (0.0 if ek == 0 else math.inf)
+        zs = coordination_backbone(pairs, ratt) if nc else 0.0
+        return Check(fres, tres, sig, float(np.trace(sig) / 3.0), kin, float(fmean), 2.0 * nc / self.n, zs,
+                     float(ratt.mean()), self.phi, nc)
+
+    def contact_forces(self) -> ContactForces:
+        """The contacts now overlapping with their elastic normal force and spring force."""
+        mask = self.contact_mask()
+        i = self.pi[:self.npair][mask]
+        j = self.pj[:self.npair][mask]
+        k = self.pk[:self.npair][mask]
+        l = (self.s[j] - self.s[i] + k) @ self.H.T
+        d = np.linalg.norm(l, axis=1)
+        h = self.radii[i] + self.radii[j] - d
+        rs = self.radii[i] * self.radii[j] / (self.radii[i] + self.radii[j])
+        fn = np.asarray(self.law.normal_force(h, rs), dtype=float)
+        ft = np.where((self.hold[:self.npair][mask] > 0)[:, None], self.ft[:self.npair][mask], 0.0)
+        order = np.lexsort((k[:, 2], k[:, 1], k[:, 0], j, i))
+        return ContactForces(i[order], j[order], k[order], fn[order], ft[order])
+
+    def to_packing(self, material: Material | None = None, metadata: dict | None = None) -> Packing:
+        """The current state as a Packing (positions H s, fractional coordinates near [0, 1))."""
+        material = Material(self.law, self.density, "glass") if material is None else material
+        return Packing(self.s @ self.H.T, self.radii, self.box, material, metadata or {}, self.contact_forces())
+
+    @classmethod
+    def from_packing(cls, packing: Packing, law: Law | None = None, **kwargs) -> "Engine":
+        """Engine started from ``packing`` (its carried tangential springs included)."""
+        law = packing.material.law if law is None else law
+        p = packing.wrapped()
+        return cls(p.positions, p.radii, p.box, law, packing.material.density,
+                   contact_forces=p.contact_forces, **kwargs)
+
+    # ------------------------------------------------------------------ checkpoints
+    _STATE = ("s", "v", "w", "F", "T", "H", "Hinv", "L", "sref", "Fref", "pi", "pj", "pk", "ft", "nold", "hold",
+              "cnt", "out", "par", "ipar", "dyn", "radii", "mass", "inertia")
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue bit-for-bit (arrays copied)."""
+        d = {name: np.array(getattr(self, name)) for name in self._STATE}
+        d.update(npair=self.npair, step=self.step, time=self.time, n_rebuilds=self.n_rebuilds, cap=self.cap,
+                 skin=self.skin, density=self.density, zeta=self.zeta, dt=getattr(self, "dt", 0.0),
+                 law=self.law.to_dict())
+        return d
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> "Engine":
+        from ..laws import law_from_dict
+
+        self = cls.__new__(cls)
+        for name in cls._STATE:
+            setattr(self, name, np.array(d[name]))
+        self.n = int(self.radii.shape[0])
+        for name in ("npair", "step", "n_rebuilds", "cap"):
+            setattr(self, name, int(d[name]))
+        for name in ("time", "skin", "density", "zeta", "dt"):
+            setattr(self, name, float(d[name]))
+        self.law = law_from_dict(dict(d["law"]))
+        return self

@@ -1,0 +1,468 @@
+"""Protocols on top of the engine: granular gas, compaction, equilibration, the recipes A–D,
+isotropic compression; progress display, run log, checkpoints.
+
+A protocol is a fixed sequence of *phases*; each phase sets the engine up once, then runs
+chunks of ``check_every`` steps, checking the static state after each chunk, until its
+stop condition holds.  The phase index, the steps done in it and the whole engine state
+(neighbour list and springs included) go into the checkpoint, so that a resumed run
+continues bit for bit: it ends in the same state as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..box import Box
+from ..errors import ConvergenceError, InputError
+from ..laws import HertzMindlin, Law, is_frictionless
+from ..packing import Material, Packing
+from . import _kernels as K
+from .checkpoint import load_checkpoint, save_checkpoint
+from .engine import Check, Engine
+
+
+@dataclass(frozen=True)
+class Criteria:
+    """Equilibrium criteria (docs/md.md §Equilibrium).
+
+    force: max net force on a non-rattler / ⟨F_N⟩;  torque: max net torque / (⟨F_N⟩ ⟨d⟩);
+    pressure: |σ_aa/σ*_a − 1| on stress-controlled axes (|P/P* − 1| isotropic);
+    kinetic: E_kin / E_elastic (kinetic energy of the peculiar motion over the elastic
+    energy stored in the contacts).
+    """
+
+    force: float = 1e-4
+    torque: float = 1e-4
+    pressure: float = 1e-4
+    kinetic: float = 1e-8
+
+    def errors(self, c: Check, target: float) -> dict:
+        """Each measure divided by its tolerance (≤ 1 means satisfied)."""
+        return {
+            "force": c.force_residual / self.force,
+            "torque": c.torque_residual / self.torque,
+            "pressure": abs(c.pressure / target - 1.0) / self.pressure,
+            "kinetic": c.kinetic / self.kinetic,
+        }
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Numerical parameters of the protocols (defaults: docs/md.md).
+
+    dt_fraction: step = dt_fraction × τ_c (τ_c collision time at force P⟨d⟩²);
+    zeta: normal damping (fraction of critical) during assembly;
+    skin: neighbour-list skin / ⟨d⟩;
+    phi_gas: solid fraction of the initial granular gas;
+    inertia_gas: rate cap (as an inertia number I = ε̇ √(m/(P d))) while Φ < phi_dense;
+    inertia: rate cap of the compaction once Φ ≥ phi_dense, and of the equilibration;
+    tau: response time of the stress controller, in inertial times;
+    mix_time: duration of the constant-volume mixing of state C, in units of the
+    time a grain at the mixing speed needs to cross the dilation gap;
+    check_every: steps between static checks; max_inertial_times: cap of a phase.
+    """
+
+    dt_fraction: float = 0.04
+    zeta: float = 0.98
+    skin: float = 0.15
+    phi_gas: float = 0.30
+    phi_dense: float = 0.50
+    inertia_gas: float = 0.05
+    inertia: float = 1e-3
+    tau: float = 1.0
+    fire_dt_max: float = 2.0
+    mix_time: float = 20.0
+    check_every: int = 200
+    max_inertial_times: float = 3000.0
+    criteria: Criteria = field(default_factory=Criteria)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class Progress:
+    """One status line on stderr every ``interval`` seconds (P/P*, Φ, z, unbalanced force)."""
+
+    def __init__(self, enabled: bool = True, interval: float = 2.0, stream=None):
+        self.enabled = bool(enabled)
+        self.interval = interval
+        self.stream = sys.stderr if stream is None else stream
+        self._last = -math.inf
+        self._t0 = _time.monotonic()
+
+    def __call__(self, phase: str, eng: Engine, c: Check, target: float, force: bool = False) -> None:
+        now = _time.monotonic()
+        if not self.enabled or (not force and now - self._last < self.interval):
+            return
+        self._last = now
+        self.stream.write(
+            f"[{now - self._t0:7.1f}s] {phase:<14s} step {eng.step:>9d}  P/P*={c.pressure / target:9.6f}  "
+            f"phi={c.phi:.5f}  z={c.z:5.3f}  z*={c.zstar:5.3f}  |F|res={c.force_residual:8.2e}  "
+            f"|T|res={c.torque_residual:8.2e}  Ek/Eel={c.kinetic:8.1e}\n"
+        )
+        self.stream.flush()
+
+
+_LOG_FIELDS = ("phase", "step", "time", "p_ratio", "phi", "z", "zstar", "force_residual", "torque_residual",
+               "kinetic", "dt")
+
+
+class Run:
+    """A protocol in progress: engine, phase bookkeeping, log, progress and checkpoints."""
+
+    def __init__(self, engine: Engine | None, settings: Settings, *, progress=True, checkpoint=None,
+                 checkpoint_interval: float = 60.0, final_frictionless: bool = False, meta: dict | None = None):
+        self.engine = engine
+        self.settings = settings
+        self.progress = progress if isinstance(progress, Progress) else Progress(bool(progress))
+        self.checkpoint = Path(checkpoint) if checkpoint else None
+        self.checkpoint_interval = float(checkpoint_interval)
+        self.final_frictionless = final_frictionless
+        self.meta = dict(meta or {})
+        self.log = {k: [] for k in _LOG_FIELDS}
+        self.phase_names: list[str] = []
+        self.phase = -1  # index of the phase being run
+        self.resume_phase = -1
+        self.resume_steps = 0
+        self.last_check: Check | None = None
+        self._last_ckpt = _time.monotonic()
+        self.results: dict = {}
+        if self.checkpoint is not None and self.checkpoint.exists():
+            self._resume()
+
+    # --------------------------------------------------------------- checkpoints
+    def _resume(self) -> None:
+        st = load_checkpoint(self.checkpoint)
+        if st["meta"] != self.meta:
+            raise InputError(
+                f"{self.checkpoint}: checkpoint belongs to another run ({st['meta']}); remove it or change the path"
+            )
+        self.engine = Engine.from_state_dict(st["engine"])
+        self.log = {k: list(v) for k, v in st["log"].items()}
+        self.resume_phase = int(st["phase"])
+        self.resume_steps = int(st["phase_steps"])
+        self.results = dict(st.get("results", {}))
+
+    def save_checkpoint(self, phase_steps: int) -> None:
+        if self.checkpoint is None:
+            return
+        save_checkpoint(self.checkpoint, {
+            "meta": self.meta, "engine": self.engine.state_dict(), "phase": self.phase,
+            "phase_steps": phase_steps, "log": self.log, "results": self.results,
+        })
+        self._last_ckpt = _time.monotonic()
+
+    # --------------------------------------------------------------- phases
+    def begin(self, name: str) -> tuple[bool, int]:
+        """Enter the next phase; returns (run its set-up?, steps already done in it), or
+        (False, −1) when a resumed run has already completed it."""
+        self.phase += 1
+        self.phase_names.append(name)
+        if self.phase < self.resume_phase:
+            return False, -1
+        if self.phase == self.resume_phase:
+            return False, self.resume_steps
+        return True, 0
+
+    def loop(self, name: str, target: float, stop, max_steps: int, steps_done: int = 0,
+             best_of=None) -> Check:
+        """Run chunks until ``stop(check, steps_done_in_phase)``; ConvergenceError (with the best state) past max_steps."""
+        eng = self.engine
+        s = self.settings
+        best, best_score, best_pack = None, math.inf, None
+        done = steps_done
+        while True:
+            c = eng.check(self.final_frictionless)
+            self._record(name, c, target)
+            self.progress(name, eng, c, target)
+            if stop(c, done):
+                self.progress(name, eng, c, target, force=True)
+                self.last_check = c
+                return c
+            if best_of is not None:
+                score = best_of(c)
+                if score < best_score:
+                    best_score, best = score, c
+                    best_pack = eng.to_packing()
+            if done >= max_steps:
+                err = ConvergenceError(
+                    f"md phase {name!r} did not converge in {done} steps ({s.max_inertial_times:g} inertial times): "
+                    f"P/P* = {c.pressure / target:.6f}, force residual {c.force_residual:.2e}, torque residual "
+                    f"{c.torque_residual:.2e}, Ek/Eel = {c.kinetic:.1e} (criteria {asdict(s.criteria)}); "
+                    "the best state reached is attached"
+                )
+                err.packing = best_pack if best_pack is not None else eng.to_packing()
+                err.check = best if best is not None else c
+                err.log = {k: np.asarray(v) for k, v in self.log.items()}
+                raise err
+            eng.run(s.check_every)
+            done += s.check_every
+            if self.checkpoint is not None and _time.monotonic() - self._last_ckpt >= self.checkpoint_interval:
+                self.save_checkpoint(done)
+
+    def _record(self, name, c: Check, target):
+        lg = self.log
+        lg["phase"].append(self.phase)
+        lg["step"].append(self.engine.step)
+        lg["time"].append(self.engine.time)
+        lg["p_ratio"].append(c.pressure / target)
+        lg["phi"].append(c.phi)
+        lg["z"].append(c.z)
+        lg["zstar"].append(c.zstar)
+        lg["force_residual"].append(c.force_residual)
+        lg["torque_residual"].append(c.torque_residual)
+        lg["kinetic"].append(c.kinetic)
+        lg["dt"].append(float(self.engine.dyn[0]))
+
+    def log_arrays(self) -> dict:
+        return {k: np.asarray(v) for k, v in self.log.items()}
+
+
+# =============================================================================== helpers
+def _rng(seed):
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def random_gas(n: int, phi: float, diameter: float, rng=None, density: float = 2500.0,
+               law: Law | None = None) -> Packing:
+    """N monodisperse spheres at non-overlapping random positions (random sequential
+    addition) in a cubic periodic cell at solid fraction ``phi`` (≤ 0.35)."""
+    if n < 2:
+        raise InputError(f"n must be at least 2, got {n}")
+    if not 0 < phi <= 0.35:
+        raise InputError(f"gas solid fraction must lie in (0, 0.35] (random addition jams near 0.38), got {phi}")
+    rng = _rng(rng)
+    r = 0.5 * diameter
+    side = (n * 4.0 / 3.0 * math.pi * r**3 / phi) ** (1.0 / 3.0)
+    if side <= 2.2 * diameter:
+        raise InputError(f"n = {n} grains make a cell of side {side / diameter:.2f} d; use n ≥ 20")
+    H = np.eye(3) * side
+    s = np.zeros((n, 3))
+    rad = np.full(n, r)
+    nc = np.full(3, max(1, int(side / diameter)), np.int64)
+    placed = 0
+    for _ in range(200):
+        cand = rng.random((4 * n, 3))
+        placed = K.rsa_fill(s, rad, H, cand, placed, n, nc)
+        if placed == n:
+            break
+    else:  # pragma: no cover - not reached for phi ≤ 0.35
+        raise ConvergenceError(f"random addition placed only {placed} of {n} grains at phi = {phi}")
+    law = HertzMindlin() if law is None else law
+    return Packing(s * side, rad, Box(H), Material(law, density, "glass"), {"made_by": "quasistatic.md.random_gas"})
+
+
+def _dt(eng: Engine, s: Settings, pressure: float) -> float:
+    return s.dt_fraction * eng.collision_time(pressure)
+
+
+def _equilibrium_stop(s: Settings, target: float):
+    return lambda c, done: all(v <= 1.0 for v in s.criteria.errors(c, target).values())
+
+
+def _score(s: Settings, target: float):
+    return lambda c: max(s.criteria.errors(c, target).values())
+
+
+def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | None = None) -> Check:
+    """Damped MD under isotropic pressure control until P ≈ P* (loosely): gas phase with the
+    fast rate cap while Φ < phi_dense, then the quasi-static cap."""
+    s = run.settings
+    setup, done = run.begin(name)
+    if done < 0:
+        return run.last_check
+    eng = run.engine
+    ti = eng.inertial_time(pressure)
+    if setup:
+        eng.set_law(law)
+        eng.set_damping(s.zeta if zeta is None else zeta)
+        eng.set_dt(_dt(eng, s, pressure))
+        eng.set_fire(False)
+        eng.set_pressure_control(pressure, s.tau * ti, s.inertia_gas / ti)
+    max_steps = int(s.max_inertial_times * ti / eng.dt)
+
+    def stop(c: Check, done: int) -> bool:
+        # switch the rate cap when the assembly gets dense (idempotent, so safe on resume)
+        if c.phi >= s.phi_dense:
+            eng.par[K.P_RATECAP] = s.inertia / ti
+        # time step follows the overlaps
+        eng.set_dt(_dt(eng, s, pressure))
+        return abs(c.pressure / pressure - 1.0) < 0.02 and c.kinetic < 1e-3
+    return run.loop(name, pressure, stop, max_steps, done)
+
+
+def equilibrate(run: Run, name: str, pressure: float, law: Law) -> Check:
+    """FIRE-assisted damped MD under pressure control until all criteria hold."""
+    s = run.settings
+    setup, done = run.begin(name)
+    if done < 0:
+        return run.last_check
+    eng = run.engine
+    ti = eng.inertial_time(pressure)
+    if setup:
+        eng.set_law(law)
+        eng.set_damping(s.zeta)
+        eng.set_dt(_dt(eng, s, pressure))
+        eng.set_fire(True, s.fire_dt_max)
+        eng.set_pressure_control(pressure, s.tau * ti, s.inertia / ti)
+    max_steps = int(s.max_inertial_times * ti / eng.dt)
+    c = run.loop(name, pressure, _equilibrium_stop(s, pressure), max_steps, done, best_of=_score(s, pressure))
+    eng.set_fire(False)
+    return c
+
+
+def mix(run: Run, name: str, dilation: float, pressure: float, rng) -> None:
+    """State C: homothety of ratio ``dilation`` on the positions (all contacts open), then
+    frictionless elastic collisions at constant volume for ``mix_time`` gap-crossing times,
+    starting from random velocities; velocities are zeroed at the end."""
+    s = run.settings
+    setup, done = run.begin(name)
+    if done < 0:
+        return
+    eng = run.engine
+    d = eng.mean_diameter
+    # mixing speed: impact energy ½ m v² equal to the elastic energy (2/5) F h at F = P d²,
+    # so that collisions are resolved by the step of the compaction at P
+    law = eng.law
+    rs = 0.25 * d
+    h = float(law.overlap_for_force(pressure * d * d, rs))
+    vmix = math.sqrt(2.0 * 0.4 * pressure * d * d * h / float(eng.mass.mean()))
+    gap = (dilation - 1.0) * d
+    if setup:
+        eng.scale_positions(dilation)
+        eng.set_law(law.with_friction(0.0))
+        eng.set_damping(0.0)
+        eng.set_fire(False)
+        eng.set_fixed_cell()
+        eng.set_dt(_dt(eng, s, pressure))
+        v = rng.normal(size=(eng.n, 3))
+        v -= v.mean(axis=0)
+        v *= vmix / math.sqrt(np.mean(np.sum(v * v, axis=1)))
+        eng.v[:] = v
+        eng.w[:] = 0.0
+    nsteps_total = int(math.ceil(s.mix_time * gap / vmix / eng.dt))
+    run.loop(name, pressure, lambda c, k: k >= nsteps_total, nsteps_total + s.check_every, done)
+    eng.v[:] = 0.0
+    eng.w[:] = 0.0
+    eng.rebuild()
+
+
+# =============================================================================== recipes
+STATES = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3}
+
+
+def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, seed=0, mu: float = 0.3,
+                  material: Material | None = None, diameter: float = 1e-3, settings: Settings | None = None,
+                  progress=True, checkpoint=None, checkpoint_interval: float = 60.0,
+                  return_run: bool = False) -> Packing:
+    """An equilibrated isotropic packing made by recipe A, B, C or D (SCIENCE.md §3).
+
+    A: frictionless assembly; B: μ0 = 0.02; C: A dilated ×1.005, mixed at constant volume,
+    recompressed with μ; D: μ0 = μ.  Final friction ``mu`` (0.3), pressure ``pressure``
+    (Pa), ``n`` glass beads of diameter ``diameter`` (m; results scale-free).  Deterministic
+    for a ``seed``.  ``checkpoint``: a path; an existing checkpoint of the same run is
+    resumed.  Raises ConvergenceError (``.packing`` = best state) if the criteria are not met.
+    """
+    state = str(state).upper()
+    if state not in STATES:
+        raise InputError(f"state must be one of A, B, C, D, got {state!r}")
+    n = int(n)
+    if n < 20:
+        raise InputError(f"n must be at least 20, got {n}")
+    if not (pressure > 0 and math.isfinite(pressure)):
+        raise InputError(f"pressure must be positive, got {pressure!r}")
+    material = Material.glass() if material is None else material
+    final_law = material.law.with_friction(mu)
+    s = Settings() if settings is None else settings
+    if isinstance(seed, np.random.Generator):
+        raise InputError("prepare_state: give an integer seed (it is recorded and names the checkpoint run)")
+    seed = int(seed)
+    meta = {"state": state, "n": n, "pressure": float(pressure), "seed": seed, "mu": float(mu),
+            "diameter": float(diameter), "settings": s.to_dict(), "material": material.to_dict()}
+    t0 = _time.process_time()
+    run = Run(None, s, progress=progress, checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
+              final_frictionless=is_frictionless(final_law), meta=meta)
+    rng_gas, rng_mix = (np.random.default_rng(x) for x in np.random.SeedSequence(seed).spawn(2))
+    if run.engine is None:
+        gas = random_gas(n, s.phi_gas, diameter, rng_gas, material.density, final_law)
+        run.engine = Engine.from_packing(gas, skin=s.skin * diameter)
+    mu0 = STATES[state] if state != "D" else mu
+    law0 = final_law.with_friction(mu0)
+    compact(run, "compact", pressure, law0)
+    equilibrate(run, "equilibrate", pressure, law0)
+    if state == "C":
+        mix(run, "mix", 1.005, pressure, rng_mix)
+        compact(run, "recompact", pressure, final_law)
+        equilibrate(run, "re-equilibrate", pressure, final_law)
+    c = equilibrate(run, "final", pressure, final_law)
+    cpu = _time.process_time() - t0
+    pack = _final_packing(run, material.with_law(final_law), c, pressure, {
+        "made_by": "quasistatic.md.prepare_state", "state": state, "mu0": mu0, "mu": mu, "seed": seed,
+        "pressure_target": float(pressure), "n": n, "settings": s.to_dict(), "cpu_seconds_this_process": cpu,
+    })
+    if run.checkpoint is not None:
+        run.save_checkpoint(0)
+    if return_run:
+        return pack, run
+    return pack
+
+
+def _final_packing(run: Run, material: Material, c: Check, target: float, meta: dict) -> Packing:
+    eng = run.engine
+    meta = dict(meta)
+    meta.update({
+        "steps": eng.step, "md_time": eng.time, "phi": c.phi, "z": c.z, "zstar": c.zstar,
+        "rattler_fraction": c.rattler_fraction, "residuals": {
+            "force": c.force_residual, "torque": c.torque_residual, "pressure": c.pressure / target - 1.0,
+            "kinetic": c.kinetic},
+        "criteria": asdict(run.settings.criteria),
+    })
+    eng.v[:] = 0.0
+    eng.w[:] = 0.0
+    return eng.to_packing(material, meta)
+
+
+def compress_isotropic(packing: Packing, pressures, *, settings: Settings | None = None, progress=True,
+                       checkpoint=None, checkpoint_interval: float = 60.0, return_run: bool = False):
+    """Equilibrated packings along an isotropic compression through ``pressures`` (Pa, in
+    the order given), with the packing's material law (μ included) throughout.
+
+    Returns a list of Packings, one per pressure.  Raises ConvergenceError (``.packing``
+    the best state, ``.done`` the packings already finished) when a stage does not converge.
+    """
+    pressures = [float(p) for p in np.atleast_1d(pressures)]
+    if not pressures or any(not (p > 0 and math.isfinite(p)) for p in pressures):
+        raise InputError(f"pressures must be positive numbers, got {pressures}")
+    s = Settings() if settings is None else settings
+    law = packing.material.law
+    meta = {"compress": pressures, "n": packing.n, "settings": s.to_dict(),
+            "start_phi": packing.packing_fraction, "start_seed": packing.metadata.get("seed")}
+    run = Run(None, s, progress=progress, checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
+              final_frictionless=is_frictionless(law), meta=meta)
+    if run.engine is None:
+        run.engine = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()))
+    out = []
+    for p in pressures:
+        compact(run, f"compress {p:.3g}", p, law)
+        try:
+            c = equilibrate(run, f"equil {p:.3g}", p, law)
+        except ConvergenceError as err:
+            err.done = out
+            raise
+        if run.phase < run.resume_phase:
+            # completed before the resumed checkpoint: its packing is stored in the results
+            pk = run.results.get(f"packing_{p:.6g}")
+            out.append(pk)
+            continue
+        meta_p = dict(packing.metadata)
+        meta_p.update({"made_by": "quasistatic.md.compress_isotropic", "pressure_target": p, "path": pressures})
+        out.append(_final_packing(run, packing.material, c, p, meta_p))
+    if return_run:
+        return out, run
+    return out
