@@ -32,6 +32,10 @@ except ImportError:  # pragma: no cover - depends on the installation
 ORDERINGS = ("default", "amd", "metis", "nesdis", "natural", "best")
 
 
+class SolverFallbackWarning(UserWarning):
+    """CHOLMOD is not installed: the slower SciPy fallback is used."""
+
+
 def cholmod_available() -> bool:
     return _cholmod is not None
 
@@ -119,7 +123,7 @@ def factorize(a, method: str = "auto", ordering: str = "default") -> Factor:
             warnings.warn(
                 "scikit-sparse (CHOLMOD) is not installed: using SciPy's SuperLU, which is slower "
                 "and uses more memory; install scikit-sparse for large packings",
-                RuntimeWarning, stacklevel=2,
+                SolverFallbackWarning, stacklevel=2,
             )
             method = "splu"
     if method == "cholmod":

@@ -16,7 +16,7 @@ def test_fallback_warns_and_agrees(monkeypatch):
     p = disordered_fcc(seed=8)
     a = elastic_tensor(p, method="cholmod" if linalg.cholmod_available() else "splu")
     monkeypatch.setattr(linalg, "_cholmod", None)
-    with pytest.warns(RuntimeWarning, match="scikit-sparse"):
+    with pytest.warns(linalg.SolverFallbackWarning, match="scikit-sparse"):
         b = elastic_tensor(p)
     assert b.solver["method"] == "splu"
     assert np.abs(a.voigt - b.voigt).max() <= 1e-10 * np.abs(a.voigt).max()
