@@ -165,27 +165,34 @@ def find_contacts(packing: Packing, law: Law | None = None, *, use_carried_force
     return Contacts(i, j, image, branch, normal, overlap, fn, ft, sliding)
 
 
+def _pair_keys(i, j, image) -> np.ndarray:
+    """Rows (i, j, image) as one structured key per contact, for exact matching."""
+    key = np.column_stack([i, j, image]).astype(np.int64)
+    return np.ascontiguousarray(key).view(np.dtype((np.void, key.dtype.itemsize * 5))).ravel()
+
+
 def _join_carried(cf, i, j, image, normal, fn, ft):
     """Take forces from the carried ``cf`` for the detected pairs (i, j, image)."""
-    # canonical orientation of the carried pairs: i <= j (flip the force otherwise)
+    # canonical orientation of the carried pairs, i <= j (the force by i on j flips with it)
     ci, cj, ck = cf.i.copy(), cf.j.copy(), cf.image.copy()
-    cfn, cft = cf.normal_force.copy(), cf.tangential_force.copy()
+    cfn, cft = cf.normal_force, cf.tangential_force.copy()
     flip = (ci > cj) | ((ci == cj) & (ck[:, 0] * 9 + ck[:, 1] * 3 + ck[:, 2] < 0))
     ci[flip], cj[flip] = cj[flip], ci[flip].copy()
     ck[flip] = -ck[flip]
     cft[flip] = -cft[flip]
-    keys_found = {(int(a), int(b), *map(int, k)): c for c, (a, b, k) in enumerate(zip(i, j, image))}
-    missing = 0
-    for c in range(len(ci)):
-        key = (int(ci[c]), int(cj[c]), *map(int, ck[c]))
-        row = keys_found.get(key)
-        if row is None:
-            missing += 1
-            continue
-        if np.isfinite(cfn[c]):
-            fn[row] = cfn[c]
-        t = cft[c] - np.dot(cft[c], normal[row]) * normal[row]  # keep it tangential
-        ft[row] = t
+    found = _pair_keys(i, j, image)
+    carried = _pair_keys(ci, cj, ck)
+    order = np.argsort(found)
+    pos = np.searchsorted(found, carried, sorter=order)
+    pos = np.minimum(pos, len(found) - 1) if len(found) else pos
+    hit = (len(found) > 0) & (found[order[pos]] == carried) if len(found) else np.zeros(len(carried), bool)
+    rows = order[pos[hit]]
+    take = hit & np.isfinite(cfn)
+    fn[order[pos[take]]] = cfn[take]
+    t = cft[hit]
+    nr = normal[rows]
+    ft[rows] = t - np.einsum("ca,ca->c", t, nr)[:, None] * nr  # keep it tangential
+    missing = int((~hit).sum())
     if missing:
         warnings.warn(f"{missing} carried contact force(s) belong to pairs that do not overlap; ignored", stacklevel=3)
     return fn, ft

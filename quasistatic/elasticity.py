@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .assembly import assemble
+from .assembly import assemble, contact_stiffnesses
 from .backbone import coordination_backbone
 from .contacts import Contacts, find_contacts
 from .errors import InputError
@@ -206,8 +206,7 @@ def elastic_tensor(
     rho = packing.density
     vp, vs = wave_speeds(b, g, rho)
     ratt = red.rattlers
-    kn = law.normal_stiffness(contacts.overlap, packing.radii[contacts.i] * packing.radii[contacts.j]
-                              / (packing.radii[contacts.i] + packing.radii[contacts.j]))
+    kn, _ = contact_stiffnesses(packing, contacts, law)
     ratio = float(np.mean(contacts.normal_force / contacts.length) / np.mean(kn)) if prestress else 0.0
     info = {
         "method": solver.factor.method, "ordering": solver.factor.ordering, "nnz_factor": solver.factor.nnz_factor,

@@ -74,3 +74,14 @@ def test_carried_forces_are_joined_by_pair_and_image():
     a, b = q.find_contacts(p), q.find_contacts(p2)
     assert np.array_equal(a.tangential_force, b.tangential_force)
     assert np.array_equal(a.normal_force, b.normal_force)
+
+
+def test_carried_force_of_open_pair_is_dropped_with_warning():
+    from conftest import disordered_fcc
+    p = disordered_fcc()
+    cf = p.contact_forces
+    extra = q.ContactForces(np.append(cf.i, 0), np.append(cf.j, 0), np.vstack([cf.image, [[0, 0, 1]]]),
+                            np.append(cf.normal_force, 1.0), np.vstack([cf.tangential_force, [[0.1, 0, 0]]]))
+    with pytest.warns(UserWarning, match="1 carried contact force"):
+        c = q.find_contacts(p.with_forces(extra))
+    assert len(c) == len(cf)
