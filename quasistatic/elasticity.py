@@ -92,6 +92,23 @@ def wave_speeds(bulk: float, shear: float, density: float) -> tuple[float, float
     return float(np.sqrt(max(bulk + 4.0 * shear / 3.0, 0.0) / density)), float(np.sqrt(max(shear, 0.0) / density))
 
 
+def triaxial_response(c: np.ndarray, axis: int = 2) -> tuple[float, float]:
+    """Static prediction of a triaxial test: (dq/dε_a in Pa, dε_v/dε_a).
+
+    Boundary conditions of the MD triaxial test: rectangular cell (no shear strain), lateral
+    stresses held (dσ = 0 on the two other axes), axial strain ε_a imposed on ``axis``
+    (0-based, default 2 = axis 3).  Solves C Δε = Δσ for the two lateral strains; then
+    dq = dσ_axial − dσ_lateral = dσ_axial and ε_v = Σ ε_ii (small strains, contraction
+    positive).  For an isotropic C this is (E, 1 − 2ν).
+    """
+    c = np.asarray(c, dtype=float)
+    lat = [k for k in range(3) if k != axis]
+    a = c[np.ix_(lat, lat)]
+    e_lat = np.linalg.solve(a, -c[lat, axis])
+    dsig_axial = c[axis, axis] + c[axis, lat] @ e_lat
+    return float(dsig_axial), float(1.0 + e_lat.sum())
+
+
 # -- results -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ElasticResult:

@@ -134,3 +134,18 @@ def test_rolling_mechanism_of_bipartite_lattice_is_handled():
     r = elastic_tensor(lattice("bcc", 2, D, H))
     assert r.solver["mechanism_shift"] > 0
     assert r.solver["relative_residual"] <= 1e-9
+
+
+def test_triaxial_prediction_on_lattice_and_isotropic():
+    from quasistatic.elasticity import triaxial_response
+    r = elastic_tensor(lattice("fcc", 3, D, H), prestress=False)
+    c11, c12 = r.voigt[0, 0], r.voigt[0, 1]
+    dq, dev = triaxial_response(r.voigt)
+    assert dq == pytest.approx(c11 - 2 * c12**2 / (c11 + c12), rel=1e-12)
+    assert dev == pytest.approx(1 - 2 * c12 / (c11 + c12), rel=1e-12)
+    b, g = 2.0e8, 1.1e8  # isotropic: Young modulus and 1 − 2ν
+    iso = cubic_voigt(b + 4 * g / 3, b - 2 * g / 3, g)
+    dq, dev = triaxial_response(iso)
+    nu = (3 * b - 2 * g) / (2 * (3 * b + g))
+    assert dq == pytest.approx(9 * b * g / (3 * b + g), rel=1e-12)
+    assert dev == pytest.approx(1 - 2 * nu, rel=1e-12)
