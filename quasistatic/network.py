@@ -80,8 +80,11 @@ def contact_graph(packing: Packing, contacts: Contacts | None = None, *, frictio
 
 def backbone_graph(graph: nx.MultiGraph) -> nx.MultiGraph:
     """Subgraph (a copy) of the non-rattler grains of a :func:`contact_graph`."""
-    keep = [k for k, r in graph.nodes(data="rattler") if not r]
-    return graph.subgraph(keep).copy()
+    keep = {k for k, r in graph.nodes(data="rattler") if not r}
+    out = nx.MultiGraph(**graph.graph)
+    out.add_nodes_from((k, d) for k, d in graph.nodes(data=True) if k in keep)
+    out.add_edges_from((u, v, key, d) for u, v, key, d in graph.edges(keys=True, data=True) if u in keep and v in keep)
+    return out
 
 
 def graph_rattlers(graph: nx.MultiGraph, min_contacts: int) -> set:
@@ -117,7 +120,8 @@ class Component:
     ``size`` grains, ``n_contacts`` contacts; ``wrapping_dimension`` (0..3) is the rank of the
     lattice of net periodic images of its cycles: 0 for a finite cluster, 1 for a component
     that wraps the cell along one direction (percolates), 3 for one percolating in all
-    directions.  ``wrapping_vectors`` is a basis of that lattice (cell-vector units).
+    directions.  ``wrapping_vectors``: that many linearly independent net images (in cell
+    vectors) of cycles of the component, spanning the directions it wraps along.
     """
 
     size: int
@@ -158,7 +162,7 @@ def components(graph: nx.MultiGraph) -> list[Component]:
                     w = offset[u] + step - offset[v]
                     if np.any(w):
                         windings.append(w)
-        n_edges = graph.subgraph(nodes).number_of_edges()
+        n_edges = sum(d for _, d in graph.degree(nodes)) // 2
         basis = _lattice_basis(windings)
         out.append(Component(len(nodes), int(n_edges), len(basis), tuple(tuple(int(x) for x in b) for b in basis)))
     out.sort(key=lambda c: (-c.size, -c.n_contacts))
@@ -313,6 +317,9 @@ def network_summary(
 
     if graph is None:
         graph = contact_graph(packing, contacts, frictionless=fr)
+    elif graph.graph.get("frictionless") != fr or graph.number_of_edges() != len(contacts):
+        raise InputError("graph: not the contact graph of these contacts with this rattler rule (frictionless="
+                         f"{fr}); build it with contact_graph(packing, contacts, frictionless={fr})")
     comps = tuple(components(backbone_graph(graph)))
 
     force = _force_statistics(contacts.subset(bb), n_act, force_bins)

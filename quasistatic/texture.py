@@ -276,14 +276,14 @@ def texture_from_normals(normals, coordination: float, *, axis=3, bins: int = 10
     f2, f4 = fabric_tensors(n)
     d2, d4 = deviatoric_fabric(f2, f4)
     sh = {l: _ro([np.mean(real_sph_harm(l, m, local)) for m in range(-l, l + 1)]) for l in sh_degrees}
-    from scipy.stats import chi2
+    from scipy.special import gammaincc  # χ² survival function: Q(k/2, x/2)
 
     var = 1.0 / (4.0 * math.pi * n.shape[0])
     pval = {}
     for l in (2, 4):
         c = sh[l]
         off = float(np.sum(c**2) - c[l] ** 2)  # c[l] is m = 0
-        pval[l] = float(chi2.sf(off / var, df=2 * l))
+        pval[l] = float(gammaincc(l, 0.5 * off / var))  # 2l degrees of freedom
     ax = int(axis) if isinstance(axis, (int, np.integer)) else tuple(float(v) for v in frame[2])
     return Texture(
         axis=ax, frame=_ro(frame), which=which, n_contacts=int(n.shape[0]), coordination=z,
@@ -310,6 +310,10 @@ def texture(
     axis_frame(axis)  # validate before the (costlier) contact search
     contacts = find_contacts(packing) if contacts is None else contacts
     n = packing.n
+    if not isinstance(contacts, Contacts):
+        raise InputError(f"contacts: expected Contacts, got {type(contacts).__name__}")
+    if len(contacts) and max(int(contacts.i.max()), int(contacts.j.max())) >= n:
+        raise InputError(f"contacts: grain index out of range [0, {n}); contacts of another packing?")
     if which == "all":
         sel = contacts
         z = 2.0 * len(contacts) / n

@@ -1,0 +1,92 @@
+"""Pictures: each renders to a non-trivial PNG; matplotlib stays out of ``import quasistatic``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from quasistatic import Box, InputError, Linear, Material, Packing, find_contacts
+from quasistatic.network import network_summary
+from quasistatic.plots import plot_force_distribution, plot_slice, plot_texture
+from quasistatic.texture import texture
+
+D = 1e-3
+
+
+def relaxed_packing(n: int, phi: float, seed: int, steps: int = 600) -> Packing:
+    """Random centres (radii in [0.45, 0.55] D) relaxed by steepest descent on the harmonic
+    overlap energy at solid fraction phi (a disordered packing with force chains)."""
+    rng = np.random.default_rng(seed)
+    radii = D / 2 * rng.uniform(0.9, 1.1, n)
+    length = (np.sum(4 / 3 * np.pi * radii**3) / phi) ** (1 / 3)
+    pos = rng.uniform(0, length, (n, 3))
+    for _ in range(steps):
+        i, j = cKDTree(pos, boxsize=length).query_pairs(2 * radii.max(), output_type="ndarray").T
+        v = pos[j] - pos[i]
+        v -= length * np.round(v / length)
+        dist = np.linalg.norm(v, axis=1)
+        t = radii[i] + radii[j] > dist
+        f = ((radii[i] + radii[j] - dist)[t] / dist[t])[:, None] * v[t]
+        move = np.zeros_like(pos)
+        np.add.at(move, i[t], -f)
+        np.add.at(move, j[t], f)
+        pos = (pos + 0.25 * move) % length
+    return Packing(pos, radii, Box.cubic(length), Material(Linear(1e4, mu=0.3)))
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return relaxed_packing(400, 0.62, seed=1)
+
+
+def _is_png(path) -> bool:
+    data = path.read_bytes()
+    return data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def test_plot_texture(tmp_path, packing):
+    out = plot_texture(texture(packing), tmp_path / "texture.png")
+    assert _is_png(out) and not list(tmp_path.glob("*.tmp"))
+    assert plot_texture(texture(packing, axis=1), tmp_path / "t.svg").read_text().startswith("<?xml")
+
+
+def test_plot_force_distribution(tmp_path, packing):
+    assert _is_png(plot_force_distribution(network_summary(packing), tmp_path / "forces.png"))
+
+
+@pytest.mark.parametrize("axis", [1, 3])
+def test_plot_slice(tmp_path, packing, axis):
+    c = find_contacts(packing)
+    assert _is_png(plot_slice(packing, tmp_path / f"slice{axis}.png", c, axis=axis))
+
+
+def test_plot_errors(tmp_path, packing):
+    with pytest.raises(InputError, match="format"):
+        plot_texture(texture(packing), tmp_path / "t.bmp")
+    ring = Packing([[0, 0, 0], [0.999 * D, 0, 0]], [D / 2, D / 2], Box.cubic(1e-2))  # one contact: no backbone
+    with pytest.raises(InputError, match="no force distribution"):
+        plot_force_distribution(network_summary(ring), tmp_path / "f.png")
+    with pytest.raises(InputError, match="axis"):
+        plot_slice(packing, tmp_path / "s.png", axis=0)
+    with pytest.raises(InputError, match="thickness"):
+        plot_slice(packing, tmp_path / "s.png", thickness=0.0)
+    tilted = packing.deformed([[1, 0, 0], [0, 1, 0], [0.01, 0, 1]])  # first cell vector leaves the x-y plane
+    with pytest.raises(InputError, match="not in the slice plane"):
+        plot_slice(tilted, tmp_path / "s.png", axis=3)
+    assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_plot_slice_sheared_cell(tmp_path, packing):
+    """Simple shear x += γ z: the slab normal to z is still periodic in x and y."""
+    sheared = packing.deformed([[1, 0, 0.01], [0, 1, 0], [0, 0, 1]])
+    assert _is_png(plot_slice(sheared, tmp_path / "sheared.png", axis=3, position=0.0))
+
+
+def test_import_does_not_load_matplotlib_or_networkx():
+    code = "import sys, quasistatic, quasistatic.texture; print('matplotlib' in sys.modules, 'networkx' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
