@@ -195,7 +195,7 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
     If the plain factorization meets a zero pivot and the grains can rotate, the matrix is
     factorized again with a tiny shift on the rotational unknowns only (``MECHANISM_SHIFT``
     times the mean diagonal).  This handles rolling mechanisms — joint rotations that
-    deform no contact, such as the counter-rotating sublattices of BCC and simple-cubic
+    deform no contact, such as the counter-rotating sublattices of BCC and even-sized simple-cubic
     packings with friction — which neither couple to the strain nor change the stress;
     iterative refinement against the unshifted matrix then makes the solve exact for every
     consistent right-hand side, and a right-hand side that is not consistent (a mechanism
