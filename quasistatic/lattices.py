@@ -62,7 +62,8 @@ def lattice(kind: str, cells: int = 3, diameter: float = 1e-3, overlap: float = 
     grid = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), -1).reshape(-1, 3)
     frac = (grid[:, None, :] + basis[None, :, :]).reshape(-1, 3) / cells
     box = Box.cubic(cells * a)
-    meta = {"source": "lattice", "kind": kind.lower(), "cells": cells, "diameter": diameter, "overlap": overlap}
+    meta = {"source": {"generator": "quasistatic.lattices.lattice", "kind": kind.lower(), "cells": cells,
+                       "diameter": diameter, "overlap": overlap}}
     return Packing(box.cartesian(frac), np.full(len(frac), diameter / 2.0), box,
                    material or Material.glass(), meta)
 
@@ -81,7 +82,8 @@ def random_packing(n: int, packing_fraction: float, rng=None, *, polydispersity:
     length = (4.0 / 3.0 * np.pi * np.sum(r**3) / packing_fraction) ** (1.0 / 3.0)
     box = Box.cubic(length)
     pos = rng.random((n, 3)) * length
-    return Packing(pos, r, box, material or Material.glass(), {"source": "random", "n": n})
+    return Packing(pos, r, box, material or Material.glass(), {"source": {"generator": "quasistatic.lattices.random_packing", "n": n,
+                                                         "packing_fraction": packing_fraction}})
 
 
 def _primitive_lattice(kind, cells, diameter, overlap, material):
@@ -92,6 +94,6 @@ def _primitive_lattice(kind, cells, diameter, overlap, material):
     h = (PRIMITIVE[kind] * a * cells).T  # columns = cell vectors
     box = Box(h if np.linalg.det(h) > 0 else h[:, [1, 0, 2]])
     grid = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), -1).reshape(-1, 3) / cells
-    meta = {"source": "lattice", "kind": kind, "cells": cells, "primitive": True, "diameter": diameter,
-            "overlap": overlap}
+    meta = {"source": {"generator": "quasistatic.lattices.lattice", "kind": kind, "cells": cells, "primitive": True,
+                       "diameter": diameter, "overlap": overlap}}
     return Packing(box.cartesian(grid), np.full(len(grid), diameter / 2.0), box, material or Material.glass(), meta)

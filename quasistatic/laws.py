@@ -1,4 +1,4 @@
-"""Contact laws: forces and tangent stiffnesses (SCIENCE.md §1).
+"""Contact laws: forces and tangent stiffnesses (docs/science.md §1).
 
 A law maps the overlap ``h`` (m, ≥ 0) of two spheres and their reduced radius
 ``R* = R1 R2 / (R1 + R2)`` (m) to the normal force ``F_N`` (N, repulsive positive) and the

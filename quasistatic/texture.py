@@ -1,4 +1,4 @@
-"""Texture: the distribution of contact orientations (SCIENCE.md §5).
+"""Texture: the distribution of contact orientations (docs/science.md §5).
 
 For an axis e (by default e₃, the compression axis of a triaxial test) and contact normals n:
 

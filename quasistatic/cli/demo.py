@@ -23,7 +23,7 @@ from ._common import table
 def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="run the main job on built-in packings and print a table")
     p.add_argument("--n", type=int, default=500, help="grains of the disordered packing (default 500)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=int, default=1, help="random seed of the disordered packing")
     p.set_defaults(func=run)
 
 

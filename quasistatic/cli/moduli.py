@@ -17,14 +17,16 @@ def add_parser(sub) -> None:
     p = sub.add_parser("moduli", help="elastic moduli and wave speeds from the stiffness matrix",
                        description="Tangent elastic tensor (6x6 Voigt, Pa), isotropic B and G, Voigt/Reuss/Hill "
                                    "averages, wave speeds, coordination.")
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", help="packing: a quasistatic HDF5 file or any format the loaders read")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-prestress", dest="prestress", action="store_false",
                    help="drop the geometric terms of the carried forces")
     p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
                    help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
-    p.add_argument("--solver", choices=("auto", "cholmod", "splu"), default="auto")
-    p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"))
+    p.add_argument("--solver", choices=("auto", "cholmod", "splu"), default="auto",
+                   help="sparse factorization: CHOLMOD when installed (auto), or SciPy SuperLU")
+    p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
+                   help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
     p.add_argument("--index", type=int, default=None, help="state of a series (e.g. a compression path), default /packing")
     p.add_argument("--allow-unbalanced", action="store_true",
                    help=f"compute even if the max net force exceeds {REFUSE_RESIDUAL:g} <F_N>")
