@@ -44,11 +44,13 @@ class Box:
 
     def __post_init__(self):
         h = _frozen_array(self.matrix, "box.matrix", (3, 3))
-        det = float(np.linalg.det(h))
         scale = float(np.max(np.abs(h)))
-        if not det > 1e-12 * scale**3:
+        # determinant of the normalised matrix: no overflow for extreme lengths
+        det = float(np.linalg.det(h / scale)) if scale > 0 else 0.0
+        if not det > 1e-12:
             raise InputError(
-                f"box.matrix: cell vectors (columns) must be right-handed and non-degenerate, det = {det:.3g}"
+                f"box.matrix: cell vectors (columns) must be right-handed and non-degenerate "
+                f"(det(H)/max|H|^3 = {det:.3g})"
             )
         object.__setattr__(self, "matrix", h)
 

@@ -78,8 +78,8 @@ def equilibrium_report(packing: Packing, contacts: Contacts | None = None) -> Eq
     if fmean > 0 and active.any():
         fres = float(np.linalg.norm(force[active], axis=1).max() / fmean)
         tres = float(np.linalg.norm(torque[active], axis=1).max() / (fmean * dmean))
-    else:
-        fres = tres = float("inf") if len(contacts) == 0 else 0.0
+    else:  # no force-carrying grain (a gas, or everything a rattler): not a solid in equilibrium
+        fres = tres = float("inf")
     sigma = contact_stress(contacts, packing.box.volume)
     return EquilibriumReport(
         fres, tres, fmean, float(np.trace(sigma) / 3.0), tuple(map(tuple, sigma)), len(contacts),

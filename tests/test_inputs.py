@@ -77,3 +77,13 @@ def test_hertz_law_formulas():
     assert (law.normal_force(h + e, rstar) - law.normal_force(h - e, rstar)) / (2 * e) == pytest.approx(
         law.normal_stiffness(h, rstar), rel=1e-9)
     assert law.overlap_for_force(fn, rstar) == pytest.approx(h, rel=1e-12)
+
+
+def test_extreme_box_lengths_and_gas():
+    with pytest.raises(q.InputError, match="box.matrix"):
+        q.Box(np.diag([1e103, 1e103, 0.0]))
+    assert q.Box.cubic(1e103).volume > 0
+    from quasistatic.equilibrium import equilibrium_report
+    gas = q.Packing([[0.1, 0.1, 0.1], [0.5, 0.5, 0.5], [0.521, 0.5, 0.5]], [0.01, 0.0106, 0.0106], q.Box.cubic(1.0))
+    rep = equilibrium_report(gas)
+    assert rep.n_contacts == 1 and not rep.is_equilibrium()
