@@ -35,6 +35,32 @@ def disordered_fcc(seed=0, cells=2, overlap=2e-4, noise=2e-5, poly=2e-5, tangent
     return p.with_forces(cf)
 
 
+def relaxed_packing(n: int, phi: float, seed: int, steps: int = 600, law=None):
+    """Random centres (radii uniform in [0.45, 0.55] mm) in a cube at solid fraction phi,
+    relaxed by ``steps`` of steepest descent on the harmonic overlap energy: a disordered
+    contact network (near jamming for phi ≈ 0.64, with rattlers and looser parts below).
+    Not an exact equilibrium: for network, texture and plotting tests."""
+    from scipy.spatial import cKDTree
+
+    d = 1e-3
+    rng = np.random.default_rng(seed)
+    radii = d / 2 * rng.uniform(0.9, 1.1, n)
+    length = (np.sum(4 / 3 * np.pi * radii**3) / phi) ** (1 / 3)
+    pos = rng.uniform(0, length, (n, 3))
+    for _ in range(steps):
+        i, j = cKDTree(pos, boxsize=length).query_pairs(2 * radii.max(), output_type="ndarray").T
+        v = pos[j] - pos[i]
+        v -= length * np.round(v / length)
+        dist = np.linalg.norm(v, axis=1)
+        t = radii[i] + radii[j] > dist
+        f = ((radii[i] + radii[j] - dist)[t] / dist[t])[:, None] * v[t]
+        move = np.zeros_like(pos)
+        np.add.at(move, i[t], -f)
+        np.add.at(move, j[t], f)
+        pos = (pos + 0.25 * move) % length
+    return q.Packing(pos, radii, q.Box.cubic(length), q.Material(law or q.Linear(1e4, mu=0.3)))
+
+
 @pytest.fixture
 def fcc_disordered():
     return disordered_fcc()

@@ -16,6 +16,8 @@ from quasistatic.network import (
     backbone_graph, components, contact_graph, graph_rattlers, network_summary, read_graphml, write_graphml,
 )
 
+from conftest import relaxed_packing  # noqa: E402
+
 D = 1e-3  # grain diameter, m
 
 
@@ -47,30 +49,6 @@ def random_packing(n: int, phi: float, seed: int, eps: float = 0.03, law=None) -
                 continue
         pos = np.vstack([pos, p])
     return Packing(pos, np.full(n, D / 2), Box.cubic(length), Material(law or Linear(1e4, mu=0.3)))
-
-
-def relaxed_packing(n: int, phi: float, seed: int, steps: int = 600, law=None) -> Packing:
-    """Random centres (radii uniform in [0.45, 0.55] D) in a cube at solid fraction phi,
-    relaxed by ``steps`` of steepest descent on the harmonic overlap energy: a disordered
-    contact network (near jamming for phi ≈ 0.64, with rattlers and looser parts below)."""
-    from scipy.spatial import cKDTree
-
-    rng = np.random.default_rng(seed)
-    radii = D / 2 * rng.uniform(0.9, 1.1, n)
-    length = (np.sum(4 / 3 * np.pi * radii**3) / phi) ** (1 / 3)
-    pos = rng.uniform(0, length, (n, 3))
-    for _ in range(steps):
-        i, j = cKDTree(pos, boxsize=length).query_pairs(2 * radii.max(), output_type="ndarray").T
-        v = pos[j] - pos[i]
-        v -= length * np.round(v / length)
-        dist = np.linalg.norm(v, axis=1)
-        t = radii[i] + radii[j] > dist
-        f = ((radii[i] + radii[j] - dist)[t] / dist[t])[:, None] * v[t]
-        move = np.zeros_like(pos)
-        np.add.at(move, i[t], -f)
-        np.add.at(move, j[t], f)
-        pos = (pos + 0.25 * move) % length
-    return Packing(pos, radii, Box.cubic(length), Material(law or Linear(1e4, mu=0.3)))
 
 
 def ring_with_tail(n_ring: int = 8, n_tail: int = 3, law=None) -> Packing:

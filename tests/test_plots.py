@@ -14,28 +14,9 @@ from quasistatic.network import network_summary
 from quasistatic.plots import plot_force_distribution, plot_slice, plot_texture
 from quasistatic.texture import texture
 
+from conftest import relaxed_packing  # noqa: E402
+
 D = 1e-3
-
-
-def relaxed_packing(n: int, phi: float, seed: int, steps: int = 600) -> Packing:
-    """Random centres (radii in [0.45, 0.55] D) relaxed by steepest descent on the harmonic
-    overlap energy at solid fraction phi (a disordered packing with force chains)."""
-    rng = np.random.default_rng(seed)
-    radii = D / 2 * rng.uniform(0.9, 1.1, n)
-    length = (np.sum(4 / 3 * np.pi * radii**3) / phi) ** (1 / 3)
-    pos = rng.uniform(0, length, (n, 3))
-    for _ in range(steps):
-        i, j = cKDTree(pos, boxsize=length).query_pairs(2 * radii.max(), output_type="ndarray").T
-        v = pos[j] - pos[i]
-        v -= length * np.round(v / length)
-        dist = np.linalg.norm(v, axis=1)
-        t = radii[i] + radii[j] > dist
-        f = ((radii[i] + radii[j] - dist)[t] / dist[t])[:, None] * v[t]
-        move = np.zeros_like(pos)
-        np.add.at(move, i[t], -f)
-        np.add.at(move, j[t], f)
-        pos = (pos + 0.25 * move) % length
-    return Packing(pos, radii, Box.cubic(length), Material(Linear(1e4, mu=0.3)))
 
 
 @pytest.fixture(scope="module")

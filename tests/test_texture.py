@@ -20,6 +20,8 @@ from quasistatic.texture import (
     deviatoric_fabric, fabric_tensors, legendre_density, real_sph_harm, texture, texture_from_normals,
 )
 
+from conftest import relaxed_packing  # noqa: E402
+
 D = 1e-3
 
 
@@ -31,27 +33,6 @@ def fcc(m: int = 2, a: float = 1.0e-3, squeeze: float = 1e-3) -> Packing:
     pos = ((cells[:, None, :] + base[None]).reshape(-1, 3) + 0.25) * a
     d = a / np.sqrt(2.0) * (1.0 + squeeze)
     return Packing(pos, np.full(len(pos), d / 2), Box.cubic(m * a), Material(Linear(1e5, mu=0.3)))
-
-
-def relaxed_packing(n: int, phi: float, seed: int, steps: int = 400) -> Packing:
-    """Random centres (radii in [0.45, 0.55] D) relaxed by steepest descent on the harmonic
-    overlap energy at solid fraction phi: a disordered, nearly isotropic contact network."""
-    rng = np.random.default_rng(seed)
-    radii = D / 2 * rng.uniform(0.9, 1.1, n)
-    length = (np.sum(4 / 3 * np.pi * radii**3) / phi) ** (1 / 3)
-    pos = rng.uniform(0, length, (n, 3))
-    for _ in range(steps):
-        i, j = cKDTree(pos, boxsize=length).query_pairs(2 * radii.max(), output_type="ndarray").T
-        v = pos[j] - pos[i]
-        v -= length * np.round(v / length)
-        dist = np.linalg.norm(v, axis=1)
-        t = radii[i] + radii[j] > dist
-        f = ((radii[i] + radii[j] - dist)[t] / dist[t])[:, None] * v[t]
-        move = np.zeros_like(pos)
-        np.add.at(move, i[t], -f)
-        np.add.at(move, j[t], f)
-        pos = (pos + 0.25 * move) % length
-    return Packing(pos, radii, Box.cubic(length), Material(Linear(1e4, mu=0.3)))
 
 
 def isotropic_normals(n: int, rng) -> np.ndarray:
@@ -147,7 +128,7 @@ def test_isotropic_normals_converge_as_inverse_sqrt_n():
 
 # ----------------------------------------------------------------------------- normalisation
 def test_histogram_sums_to_coordination():
-    p = relaxed_packing(150, 0.58, seed=3)
+    p = relaxed_packing(150, 0.58, seed=3, steps=400)
     c = find_contacts(p)
     s = network_summary(p, c)
     assert s.n_rattlers > 0  # so that z* ≠ z and the choice matters
@@ -162,7 +143,7 @@ def test_histogram_sums_to_coordination():
 
 # ----------------------------------------------------------------------------- rotation
 def test_rotating_the_packing_rotates_the_fabric():
-    p = relaxed_packing(120, 0.62, seed=5)
+    p = relaxed_packing(120, 0.62, seed=5, steps=400)
     r = Rotation.random(random_state=11).as_matrix()
     q = p.deformed(r)
     t, tq = texture(p), texture(q)
