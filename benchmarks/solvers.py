@@ -39,7 +39,7 @@ from quasistatic.laws import is_frictionless  # noqa: E402
 from quasistatic.linalg import backend_versions, factorize  # noqa: E402
 from quasistatic.reduction import reduce_dofs  # noqa: E402
 
-TOLERANCES = (1e-4, 1e-6, 1e-8, 1e-10, 1e-12)
+TOLERANCES = (1e-2, 1e-4, 1e-6, 1e-8, 1e-10)
 
 
 def moduli_from(y, q_, system):
@@ -48,10 +48,14 @@ def moduli_from(y, q_, system):
 
 
 def timed(fn):
+    """(result, CPU seconds of this process, peak traced memory in bytes).
+
+    CPU time, not wall time: this machine is shared, and CPU time is what a stage costs.
+    (BLAS threads count in process_time, so a 2-thread factorization shows its total work.)"""
     tracemalloc.start()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     out = fn()
-    dt = time.perf_counter() - t0
+    dt = time.process_time() - t0
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return out, dt, peak
@@ -172,7 +176,7 @@ def main(argv=None):
     lines = ["# Solvers for the moduli", "", f"machine: {results['machine']}", ""]
     for run in results["runs"]:
         lines += [f"## {run['label']}: {run['n_unknowns']} unknowns, P = {run['pressure']:.4g} Pa", "",
-                  "| solver | tol | setup+factor (s) | solve 6 rhs (s) | peak MB | iterations | err B | err G |",
+                  "| solver | tol | setup+factor (CPU s) | solve 6 rhs (CPU s) | peak MB | iterations | err B | err G |",
                   "|---|---|---|---|---|---|---|---|"]
         for r in run["rows"]:
             if "error" in r:

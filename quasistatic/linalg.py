@@ -109,6 +109,7 @@ def factorize(a, method: str = "auto", ordering: str = "default") -> Factor:
     """Factorize the symmetric positive definite sparse matrix ``a`` (n, n).
 
     method: "auto" (CHOLMOD if installed, else SuperLU with a warning), "cholmod", "splu".
+    (Iterative solves: :func:`iterative`, chosen by quasistatic.reduction.reduced_solver.)
     ordering: fill-reducing ordering ("default" lets CHOLMOD try AMD and METIS).
     """
     if ordering not in ORDERINGS:
@@ -133,6 +134,75 @@ def factorize(a, method: str = "auto", ordering: str = "default") -> Factor:
     if method == "splu":
         return _splu_factor(a, ordering)
     raise ValueError(f"unknown method {method!r}; use 'auto', 'cholmod' or 'splu'")
+
+
+def block_jacobi(a, groups: np.ndarray) -> sp.csr_matrix:
+    """Inverse of the diagonal blocks of ``a`` (n, n) formed by the unknowns sharing a group id.
+
+    ``groups`` (n,) int: e.g. the grain of each unknown (blocks of 3 to 6).  Blocks of equal
+    size are inverted together (batched), so the cost is linear in n.
+    """
+    a = sp.csr_matrix(a)
+    groups = np.asarray(groups)
+    order = np.argsort(groups, kind="stable")
+    g_sorted = groups[order]
+    starts = np.flatnonzero(np.r_[True, g_sorted[1:] != g_sorted[:-1]])
+    sizes = np.diff(np.r_[starts, len(groups)])
+    rows, cols, vals = [], [], []
+    for size in np.unique(sizes):
+        first = starts[sizes == size]
+        idx = order[first[:, None] + np.arange(size)[None, :]]  # (nb, size)
+        r = np.broadcast_to(idx[:, :, None], (len(idx), size, size))
+        c = np.broadcast_to(idx[:, None, :], (len(idx), size, size))
+        blocks = np.asarray(a[r.ravel(), c.ravel()]).reshape(len(idx), size, size)
+        try:
+            inv = np.linalg.inv(blocks)
+        except np.linalg.LinAlgError:  # a singular block (rolling grain): pseudo-inverse
+            inv = np.linalg.pinv(blocks)
+        rows.append(r.ravel())
+        cols.append(c.ravel())
+        vals.append(inv.ravel())
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=a.shape)
+
+
+def iterative(a, groups: np.ndarray, tolerance: float = 1e-8, max_iterations: int = 20000) -> Factor:
+    """Conjugate gradients preconditioned by block Jacobi, wrapped as a :class:`Factor`.
+
+    For matrices too large to factorize.  ``tolerance`` is the relative residual of each
+    solve; moduli, being quadratic forms of the solution, converge about as its square
+    (benchmarks/results/solvers.md).  CG does not certify positive definiteness: use the
+    stability analysis for that.  Raises ConvergenceError-like StiffnessError on failure.
+    """
+    a = sp.csr_matrix(a, dtype=float)
+    m = block_jacobi(a, groups)
+    stats = {"iterations": []}
+
+    def solve(b):
+        b2 = b.reshape(b.shape[0], -1)
+        out = np.empty_like(b2)
+        for k in range(b2.shape[1]):
+            if not np.any(b2[:, k]):
+                out[:, k] = 0.0
+                continue
+            count = [0]
+
+            def cb(_):
+                count[0] += 1
+
+            x, info = spla.cg(a, b2[:, k], rtol=tolerance, atol=0.0, M=m, maxiter=max_iterations, callback=cb)
+            if info != 0:
+                raise StiffnessError(
+                    f"conjugate gradients did not reach a relative residual of {tolerance:g} in {max_iterations} "
+                    "iterations: the stiffness matrix is ill-conditioned or not positive definite; "
+                    "use a direct solver (--solver cholmod) or run `quasistatic stability`"
+                )
+            stats["iterations"].append(count[0])
+            out[:, k] = x
+        return out.reshape(b.shape)
+
+    f = Factor(a.shape[0], "cg", "block-jacobi", int(m.nnz), solve)
+    f.stats = stats
+    return f
 
 
 def backend_versions() -> dict:

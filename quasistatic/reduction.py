@@ -33,7 +33,7 @@ from .assembly import StiffnessSystem
 from .backbone import backbone_contacts, rattlers as find_rattlers
 from .contacts import Contacts
 from .errors import ConvergenceError, IndefiniteStiffnessError, SingularStiffnessError
-from .linalg import Factor, factorize
+from .linalg import Factor, factorize, iterative
 from .packing import Packing
 
 
@@ -188,8 +188,17 @@ class ReducedSolver:
         return out
 
 
+#: Reduced size above which method="auto" switches from CHOLMOD to block-Jacobi CG: the
+#: factor's fill grows as n^(4/3) in 3D and its cost as n^2 (benchmarks/results/core_scaling.md).
+ITERATIVE_ABOVE = 150_000
+
+#: Relative residual of the iterative solves (moduli converge about as its square).
+ITERATIVE_TOLERANCE = 1e-8
+
+
 def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str = "auto",
-                   ordering: str = "default", packing: Packing | None = None) -> ReducedSolver:
+                   ordering: str = "default", packing: Packing | None = None,
+                   tolerance: float = ITERATIVE_TOLERANCE) -> ReducedSolver:
     """Factorize the reduced stiffness matrix; typed errors name the grain of a failed pivot.
 
     If the plain factorization meets a zero pivot and the grains can rotate, the matrix is
@@ -207,6 +216,10 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
     asym = kr - kr.T
     symmetric = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
     ks = kr if symmetric else 0.5 * (kr + kr.T)
+    if method == "cg" or (method == "auto" and kr.shape[0] > ITERATIVE_ABOVE):
+        factor = iterative(ks, reduction.particle_of_column(), tolerance=tolerance)
+        solver = ReducedSolver(reduction, kr, factor, symmetric=False, tolerance=max(1e-12, 10 * tolerance))
+        return solver
     try:
         factor = factorize(ks, method=method, ordering=ordering)
         shifted = 0.0

@@ -80,3 +80,33 @@ def test_nonsymmetric_solve_is_exact():
     y0 = solver.factor.solve(red.Q.T @ s.xi)
     r0 = red.Q.T @ s.xi - solver.matrix @ y0
     assert np.max(np.linalg.norm(r0, axis=0) / s.xi_scale) > 1e-8
+
+
+@pytest.mark.parametrize("tangential", [0.0, 0.5])
+def test_iterative_solver_agrees_with_direct(tangential):
+    """Block-Jacobi CG at relative residual 1e-8: moduli to ~1e-12 (quadratic in the residual)."""
+    p = disordered_fcc(seed=12, tangential=tangential)
+    direct = elastic_tensor(p)
+    cg = elastic_tensor(p, method="cg")
+    assert cg.solver["method"] == "cg"
+    assert abs(cg.bulk_modulus / direct.bulk_modulus - 1) < 1e-10
+    assert abs(cg.shear_modulus / direct.shear_modulus - 1) < 1e-10
+    assert np.abs(cg.voigt - direct.voigt).max() < 1e-8 * np.abs(direct.voigt).max()
+
+
+def test_block_jacobi_inverts_blocks():
+    rng = np.random.default_rng(0)
+    groups = np.array([0, 0, 0, 1, 1, 2, 2, 2, 2])
+    a = np.zeros((9, 9))
+    for g in range(3):
+        idx = np.flatnonzero(groups == g)
+        m = rng.standard_normal((idx.size, idx.size))
+        a[np.ix_(idx, idx)] = m @ m.T + idx.size * np.eye(idx.size)
+    perm = rng.permutation(9)
+    ap, gp = a[np.ix_(perm, perm)], groups[perm]
+    inv = linalg.block_jacobi(sp.csr_matrix(ap + 1e-3 * np.ones((9, 9))), gp).toarray()
+    for g in range(3):
+        idx = np.flatnonzero(gp == g)
+        blk = ap[np.ix_(idx, idx)] + 1e-3
+        assert np.allclose(inv[np.ix_(idx, idx)] @ blk, np.eye(idx.size), atol=1e-12)
+    assert np.count_nonzero(inv) == 9 + 4 + 16

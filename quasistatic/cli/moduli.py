@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
                    help="drop the geometric terms of the carried forces")
     p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
                    help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
-    p.add_argument("--solver", choices=("auto", "cholmod", "splu"), default="auto",
-                   help="sparse factorization: CHOLMOD when installed (auto), or SciPy SuperLU")
+    p.add_argument("--solver", choices=("auto", "cholmod", "splu", "cg"), default="auto",
+                   help="auto: CHOLMOD when installed (block-Jacobi CG above 150000 unknowns); cholmod, splu (SciPy SuperLU) or cg")
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
     p.add_argument("--index", type=int, default=None, help="state of a series (e.g. a compression path), default /packing")
