@@ -68,22 +68,39 @@ def _not_pd(message: str, column: int | None, diag_scale: float, pivot: float | 
     return IndefiniteStiffnessError(f"stiffness matrix is not positive definite{where}: {message}", [])
 
 
+#: Largest matrix for which nnz(L) is recorded (it costs a copy of the factor).
+NNZ_REPORT_MAX = 60_000
+
+
+def _cholmod_ordering(ordering: str) -> str:
+    """Our "default" is nested dissection: 0–10 % fewer flops than CHOLMOD's own default
+    (AMD or METIS, whichever is better) on contact networks, and no AMD trial, whose
+    factor overflows at large sizes (benchmarks/results/core_scaling.md)."""
+    return "nesdis" if ordering == "default" else ordering
+
+
 def _cholmod_factor(a: sp.csc_matrix, ordering: str) -> Factor:
     n = a.shape[0]
     scale = float(np.abs(a.diagonal()).max()) if n else 1.0
     try:
         if CHOLMOD_API == "0.4":
-            f = _cholmod.cholesky(a, ordering_method=ordering, mode="supernodal")
-            nnz = int(f.L().nnz)
+            f = _cholmod.cholesky(a, ordering_method=_cholmod_ordering(ordering), mode="supernodal")
+            # nnz(L) needs a copy of the factor in SciPy form: only for moderate sizes
+            nnz = int(f.L().nnz) if n <= NNZ_REPORT_MAX else -1
             solve = f.solve_A
         else:  # 0.5 API
-            f = _cholmod.cho_factor(sp.csc_array(a), order=ordering)
+            f = _cholmod.cho_factor(sp.csc_array(a), order=_cholmod_ordering(ordering))
             nnz = int(getattr(f, "nnz", 0) or 0)
             solve = f.solve
     except Exception as exc:  # CholmodNotPositiveDefiniteError and friends
         if "positive definite" in str(exc).lower() or type(exc).__name__.endswith("PositiveDefiniteError"):
             # CHOLMOD reports the failing column in its permuted order only: not a grain index
             raise _not_pd(str(exc), None, scale, None) from None
+        if "too large" in str(exc).lower() or type(exc).__name__.endswith("TooLargeError"):
+            raise StiffnessError(
+                f"the Cholesky factor of this {n}-unknown matrix exceeds CHOLMOD's 32-bit index limit (2^31 "
+                "entries, about 80000 grains): use the iterative solver (--solver cg)"
+            ) from None
         raise StiffnessError(f"CHOLMOD failed: {exc}") from None
     return Factor(n, "cholmod", ordering, nnz, solve)
 
@@ -165,43 +182,64 @@ def block_jacobi(a, groups: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=a.shape)
 
 
+def pcg(a, b: np.ndarray, m, tolerance: float, max_iterations: int) -> tuple[np.ndarray, int]:
+    """Preconditioned conjugate gradients on all columns of ``b`` (n, k) at once.
+
+    One sparse product with an (n, k) block per iteration instead of k separate solves
+    (several times faster for the six strain right-hand sides).  Stops when every column
+    has ‖r‖ ≤ tolerance ‖b‖; returns (x, iterations) or raises StiffnessError.
+    """
+    x = np.zeros_like(b)
+    r = b.copy()
+    bnorm = np.linalg.norm(b, axis=0)
+    live = bnorm > 0
+    z = m @ r
+    p = z.copy()
+    rz = np.einsum("ij,ij->j", r, z)
+    for it in range(1, max_iterations + 1):
+        ap = a @ p
+        pap = np.einsum("ij,ij->j", p, ap)
+        if np.any(pap[live] <= 0):
+            raise StiffnessError("conjugate gradients met a direction of non-positive stiffness: the matrix is "
+                                 "not positive definite; run `quasistatic stability`")
+        alpha = np.where(live, rz / np.where(live, pap, 1.0), 0.0)
+        x += p * alpha
+        r -= ap * alpha
+        live &= np.linalg.norm(r, axis=0) > tolerance * bnorm
+        if not live.any():
+            return x, it
+        z = m @ r
+        rz_new = np.einsum("ij,ij->j", r, z)
+        beta = np.where(live, rz_new / np.where(rz != 0, rz, 1.0), 0.0)
+        rz = rz_new
+        p = z + p * beta
+    raise StiffnessError(
+        f"conjugate gradients did not reach a relative residual of {tolerance:g} in {max_iterations} iterations: "
+        "the stiffness matrix is ill-conditioned; use a direct solver (--solver cholmod)"
+    )
+
+
 def iterative(a, groups: np.ndarray, tolerance: float = 1e-8, max_iterations: int = 20000) -> Factor:
     """Conjugate gradients preconditioned by block Jacobi, wrapped as a :class:`Factor`.
 
     For matrices too large to factorize.  ``tolerance`` is the relative residual of each
     solve; moduli, being quadratic forms of the solution, converge about as its square
-    (benchmarks/results/solvers.md).  CG does not certify positive definiteness: use the
-    stability analysis for that.  Raises ConvergenceError-like StiffnessError on failure.
+    (benchmarks/results/solvers.md).  CG does not certify positive definiteness (it raises
+    only if it meets a non-positive direction): use the stability analysis for that.
     """
     a = sp.csr_matrix(a, dtype=float)
     m = block_jacobi(a, groups)
     stats = {"iterations": []}
 
     def solve(b):
-        b2 = b.reshape(b.shape[0], -1)
-        out = np.empty_like(b2)
-        for k in range(b2.shape[1]):
-            if not np.any(b2[:, k]):
-                out[:, k] = 0.0
-                continue
-            count = [0]
-
-            def cb(_):
-                count[0] += 1
-
-            x, info = spla.cg(a, b2[:, k], rtol=tolerance, atol=0.0, M=m, maxiter=max_iterations, callback=cb)
-            if info != 0:
-                raise StiffnessError(
-                    f"conjugate gradients did not reach a relative residual of {tolerance:g} in {max_iterations} "
-                    "iterations: the stiffness matrix is ill-conditioned or not positive definite; "
-                    "use a direct solver (--solver cholmod) or run `quasistatic stability`"
-                )
-            stats["iterations"].append(count[0])
-            out[:, k] = x
-        return out.reshape(b.shape)
+        b2 = np.asarray(b, dtype=float).reshape(b.shape[0], -1)
+        x, its = pcg(a, b2, m, tolerance, max_iterations)
+        stats["iterations"].append(its)
+        return x.reshape(b.shape)
 
     f = Factor(a.shape[0], "cg", "block-jacobi", int(m.nnz), solve)
     f.stats = stats
+    f.tolerance = tolerance
     return f
 
 

@@ -141,6 +141,7 @@ class ReducedSolver:
     iterations: int = field(default=0)
     shift: float = 0.0
     residual: float = 0.0
+    accept: float = 1e-9  # relative residual accepted when refinement stagnates (ACCEPT)
 
     def solve(self, b_full: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
         """x (ndof, k) solving the reduced system for right-hand sides b_full (ndof, k).
@@ -164,12 +165,12 @@ class ReducedSolver:
             r = b - self.matrix @ y
             rel = float(np.max(np.linalg.norm(r, axis=0) / bnorm))
             history.append(rel)
-            if rel <= self.tolerance or (len(history) > 3 and rel > 0.5 * history[-4] and rel <= ACCEPT):
+            if rel <= self.tolerance or (len(history) > 3 and rel > 0.5 * history[-4] and rel <= self.accept):
                 break  # converged, or stagnated at the rounding floor
             y = y + self.factor.solve(r)
             self.iterations = it
         self.residual = history[-1]
-        if self.residual > ACCEPT:
+        if self.residual > self.accept:
             y = self._gmres(b, y)
         return q @ y
 
@@ -188,9 +189,12 @@ class ReducedSolver:
         return out
 
 
-#: Reduced size above which method="auto" switches from CHOLMOD to block-Jacobi CG: the
-#: factor's fill grows as n^(4/3) in 3D and its cost as n^2 (benchmarks/results/core_scaling.md).
-ITERATIVE_ABOVE = 150_000
+#: Reduced size above which method="auto" switches from CHOLMOD to block-Jacobi CG (about
+#: 5000 grains).  The factor's cost grows as N^1.8 and CHOLMOD's 32-bit build stops near
+#: 80 000 grains, CG's as N^1.3: at N = 4000 CG takes 1.9 CPU s against 4.3, at 16 000
+#: 12 s against 72, at 1e5 121 s (benchmarks/results/core_scaling.md, solvers.md).  Below
+#: it the direct factorization is kept because it also certifies positive definiteness.
+ITERATIVE_ABOVE = 30_000
 
 #: Relative residual of the iterative solves (moduli converge about as its square).
 ITERATIVE_TOLERANCE = 1e-8
@@ -218,7 +222,8 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
     ks = kr if symmetric else 0.5 * (kr + kr.T)
     if method == "cg" or (method == "auto" and kr.shape[0] > ITERATIVE_ABOVE):
         factor = iterative(ks, reduction.particle_of_column(), tolerance=tolerance)
-        solver = ReducedSolver(reduction, kr, factor, symmetric=False, tolerance=max(1e-12, 10 * tolerance))
+        solver = ReducedSolver(reduction, kr, factor, symmetric, tolerance=max(1e-12, 10 * tolerance))
+        solver.accept = max(ACCEPT, 100 * tolerance)
         return solver
     try:
         factor = factorize(ks, method=method, ordering=ordering)

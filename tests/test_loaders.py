@@ -402,7 +402,7 @@ def test_imported_packing_gives_moduli(name):
     p = lammps_sample("hm") if name == "hm" else loaders.read(DATA / "yade_spheres.txt",
                                                               forces=DATA / "yade_interactions.txt")
     r = elasticity.elastic_tensor(p)
-    # moduli of a few hundred MPa at 100 kPa (SCIENCE.md §4); the affine estimate bounds them above
+    # moduli of a few hundred MPa at 100 kPa (docs/science.md §4); the affine estimate bounds them above
     assert 1e7 < r.shear_modulus < r.bulk_modulus < 1e10
     assert r.bulk_modulus <= r.bulk_affine * (1 + 1e-9)
 

@@ -16,8 +16,8 @@ from ..errors import QuasistaticError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = (
-    "demo", "lattice", "prepare", "compress", "triaxial", "moduli", "stability", "network",
-    "texture", "classify", "convert", "info", "report", "study", "check_tangent",
+    "demo", "lattice", "prepare", "compress", "moduli", "stability", "network", "texture", "classify",
+    "convert", "info",
 )
 
 
@@ -30,12 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--traceback", action="store_true", help="show the full traceback on error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f".{name}", __name__)
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__name__}.{name}":
-                continue  # command not part of this build
-            raise
+        module = importlib.import_module(f".{name}", __name__)
         module.add_parser(sub)
     return parser
 

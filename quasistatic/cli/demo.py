@@ -1,51 +1,68 @@
 """``quasistatic demo``: the main job on a built-in default.
 
-Builds test packings with known answers (FCC, BCC, SC lattices) and a disordered
-frictionless packing relaxed to equilibrium, and prints their moduli and wave speeds
-against the closed forms where they exist.
+Prepares small isotropic packings of glass beads in the four states A, B, C, D of the
+review by the toolkit's own MD compaction (10 kPa, μ = 0.3), checks their equilibrium
+independently, and prints Φ, z*, x0, B, G, V_P, V_S for each — the review's isotropic-state
+table in miniature.  The packings are saved to ``--out`` for further commands
+(`quasistatic moduli|stability|texture|network FILE.h5`).
 """
 
 from __future__ import annotations
 
 import sys
 import time
-
-import numpy as np
+from pathlib import Path
 
 from ..elasticity import elastic_tensor
-from ..laws import HertzMindlin
-from ..lattices import lattice, random_packing
-from ..packing import Material
-from ..testing import relax_frictionless
+from ..equilibrium import equilibrium_report
+from ..io import save
 from ._common import table
+
+STATES = ("A", "B", "C", "D")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("demo", help="run the main job on built-in packings and print a table")
-    p.add_argument("--n", type=int, default=500, help="grains of the disordered packing (default 500)")
-    p.add_argument("--seed", type=int, default=1, help="random seed of the disordered packing")
+    p = sub.add_parser("demo", help="prepare small A-D packings by MD and print their moduli and wave speeds",
+                       description="Prepare small isotropic packings in the states A, B, C, D (MD compaction of "
+                                   "glass beads to 10 kPa) and print their packing fraction, coordination, rattler "
+                                   "fraction, moduli and wave speeds.")
+    p.add_argument("--n", type=int, default=500, help="grains per packing (default 500; the review uses 4000)")
+    p.add_argument("--seed", type=int, default=1, help="random seed of the initial granular gas")
+    p.add_argument("--pressure", type=float, default=1e4, help="confining pressure in Pa (default 1e4)")
+    p.add_argument("--states", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
+    p.add_argument("--out", default="demo-out", help="folder for the packings (default demo-out)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from ..md import prepare_state  # imports numba: only here
+
+    states = [s.strip().upper() for s in args.states.split(",") if s.strip()]
+    bad = [s for s in states if s not in STATES]
+    if bad:
+        from ..errors import InputError
+
+        raise InputError(f"--states: unknown state(s) {', '.join(bad)}; choose among A, B, C, D")
+    out = Path(args.out)
     rows = []
-    t0 = time.perf_counter()
-    for kind in ("fcc", "bcc", "sc"):
-        p = lattice(kind, 4, 1e-3, 1e-4)
-        r = elastic_tensor(p)
-        rows.append(_row(f"{kind.upper()} lattice, h/d = 1e-4", r))
-    print(f"relaxing a disordered frictionless packing of {args.n} grains ...", file=sys.stderr)
-    mat = Material(HertzMindlin(70e9, 0.3, 0.0), 2500.0, "frictionless glass")
-    p = relax_frictionless(random_packing(args.n, 0.655, args.seed, polydispersity=0.2, material=mat))
-    r = elastic_tensor(p)
-    rows.append(_row(f"random frictionless, N = {args.n}", r))
-    print(table(rows, ["packing", "phi", "P (kPa)", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)",
-                       "V_S (m/s)", "non-affine G (%)"]))
-    print(f"\n{time.perf_counter() - t0:.1f} s in all; `quasistatic moduli FILE.h5` gives the full tensor.")
+    t_all = time.perf_counter()
+    for state in states:
+        t0 = time.process_time()
+        print(f"preparing state {state} ({args.n} grains, P = {args.pressure:g} Pa) ...", file=sys.stderr)
+        packing = prepare_state(state, n=args.n, pressure=args.pressure, seed=args.seed, progress=not args.quiet)
+        cpu = time.process_time() - t0
+        path = out / f"state_{state}.h5"
+        save(path, packing)
+        eq = equilibrium_report(packing)
+        r = elastic_tensor(packing)
+        rows.append([state, f"{r.packing_fraction:.4f}", f"{r.coordination_backbone:.3f}",
+                     f"{100 * r.rattler_fraction:.1f}", f"{r.bulk_modulus / 1e6:.1f}", f"{r.shear_modulus / 1e6:.1f}",
+                     f"{r.wave_speed_p:.0f}", f"{r.wave_speed_s:.0f}", f"{eq.force_residual:.1e}", f"{cpu:.0f}"])
+    print(f"\nIsotropic states at P = {args.pressure:g} Pa, {args.n} glass beads (E = 70 GPa, nu = 0.3, mu = 0.3), "
+          f"seed {args.seed}:\n")
+    print(table(rows, ["state", "phi", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)", "V_S (m/s)",
+                       "max|F|/<F_N>", "MD CPU (s)"]))
+    print(f"\npackings saved in {out}/; {time.perf_counter() - t_all:.0f} s in all. "
+          f"Next: quasistatic moduli {out}/state_A.h5")
     return 0
-
-
-def _row(name, r):
-    return [name, f"{r.packing_fraction:.4f}", f"{r.pressure / 1e3:.4g}", f"{r.coordination_backbone:.3f}",
-            f"{100 * r.rattler_fraction:.1f}", f"{r.bulk_modulus / 1e6:.2f}", f"{r.shear_modulus / 1e6:.2f}",
-            f"{r.wave_speed_p:.1f}", f"{r.wave_speed_s:.1f}", f"{100 * (1 - r.shear_modulus / r.shear_affine):.1f}"]

@@ -24,7 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
                    help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
     p.add_argument("--solver", choices=("auto", "cholmod", "splu", "cg"), default="auto",
-                   help="auto: CHOLMOD when installed (block-Jacobi CG above 150000 unknowns); cholmod, splu (SciPy SuperLU) or cg")
+                   help="auto: CHOLMOD when installed (block-Jacobi CG above 30000 unknowns); cholmod, splu (SciPy SuperLU) or cg")
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
     p.add_argument("--index", type=int, default=None, help="state of a series (e.g. a compression path), default /packing")

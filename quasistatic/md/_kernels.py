@@ -47,14 +47,16 @@ P_TAU, P_RATECAP, P_VOL = 8, 9, 10  # controller: response time (s), |L_aa| cap 
 P_TARGET = 11  # 3 entries: target stresses (Pa, compression positive)
 P_RATE = 14  # 3 entries: prescribed L_aa (1/s) on axes not stress-controlled
 P_FIRE = 17  # FIRE: dt_max, dt_min, f_inc, f_dec, alpha0, f_alpha, n_min  (7 entries)
-N_PAR = 24
+P_TAUC = 24  # response time floor, in sound-crossing times of the cell
+P_MTOT = 25  # total mass of the grains, kg
+N_PAR = 26
 # integer parameter array
 I_LAW, I_ISO, I_FIRE = 0, 1, 2
 I_AXIS = 3  # 3 entries: 1 = stress-controlled axis, 0 = prescribed rate
 N_IPAR = 6
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def law_eval(law, c1, c2, c3, h, rs):
     """(F_N, K_N, K_T) of one contact of overlap h (m) and reduced radius rs (m)."""
     if law == 0:
@@ -80,7 +82,7 @@ def wrap_fractional(s, shift):
                 s[i, a] = 0.0
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def build_pairs(s, rad, H, skin, ncell, pi, pj, pk):
     """Half neighbour list: pairs (i < j, image k) with |H (s_j + k − s_i)| < R_i + R_j + skin.
 
@@ -232,7 +234,7 @@ def transfer_history(n, opi, opj, opk, oft, onold, ohold, onp, shift, pi, pj, pk
 
 
 # ------------------------------------------------------------------------ forces
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def compute_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
                    law, c1, c2, c3, mu, zeta, dt, update, F, T, cnt, out):
     """Contact forces F (N, 3) N and torques T (N, 3) N·m on all grains.
@@ -250,8 +252,10 @@ def compute_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
         for a in range(3):
             F[i, a] = 0.0
             T[i, a] = 0.0
-    for q in range(O_SIGK):
-        out[q] = 0.0
+    # sums kept in locals (an array element cannot live in a register: numba cannot prove
+    # that ``out`` does not alias F or T)
+    s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
+    m0 = m1 = m2 = bm = eel = ncont = sfn = hmax = 0.0
     for p in range(npair):
         i = pi[p]
         j = pj[p]
@@ -284,9 +288,19 @@ def compute_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
         ox = li * w[i, 0] + lj * w[j, 0]
         oy = li * w[i, 1] + lj * w[j, 1]
         oz = li * w[i, 2] + lj * w[j, 2]
-        vx = L[0, 0] * lx + L[0, 1] * ly + L[0, 2] * lz + v[j, 0] - v[i, 0] - (oy * nz - oz * ny)
-        vy = L[1, 0] * lx + L[1, 1] * ly + L[1, 2] * lz + v[j, 1] - v[i, 1] - (oz * nx - ox * nz)
-        vz = L[2, 0] * lx + L[2, 1] * ly + L[2, 2] * lz + v[j, 2] - v[i, 2] - (ox * ny - oy * nx)
+        # the rotation term uses the mid-step normal (n_old + n)/2: the increment is then
+        # second-order accurate and a rigid rotation gives δ = O(θ³) per step, not O(θ²)
+        if update and hold[p] > 0.0:
+            mx = 0.5 * (nold[p, 0] + nx)
+            my = 0.5 * (nold[p, 1] + ny)
+            mz = 0.5 * (nold[p, 2] + nz)
+        else:
+            mx = nx
+            my = ny
+            mz = nz
+        vx = L[0, 0] * lx + L[0, 1] * ly + L[0, 2] * lz + v[j, 0] - v[i, 0] - (oy * mz - oz * my)
+        vy = L[1, 0] * lx + L[1, 1] * ly + L[1, 2] * lz + v[j, 1] - v[i, 1] - (oz * mx - ox * mz)
+        vz = L[2, 0] * lx + L[2, 1] * ly + L[2, 2] * lz + v[j, 2] - v[i, 2] - (ox * my - oy * mx)
         vn = vx * nx + vy * ny + vz * nz  # = −dh/dt
         fn = fne
         if zeta > 0.0:
@@ -374,60 +388,93 @@ def compute_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
         cnt[i] += 1
         cnt[j] += 1
         # stress (elastic + viscous force, the force actually carried), stiffness, energy
-        out[0] += fx * lx
-        out[1] += fx * ly
-        out[2] += fx * lz
-        out[3] += fy * lx
-        out[4] += fy * ly
-        out[5] += fy * lz
-        out[6] += fz * lx
-        out[7] += fz * ly
-        out[8] += fz * lz
-        out[9] += kn * (nx * lx) ** 2
-        out[10] += kn * (ny * ly) ** 2
-        out[11] += kn * (nz * lz) ** 2
-        out[12] += kn * d2
+        s00 += fx * lx
+        s01 += fx * ly
+        s02 += fx * lz
+        s10 += fy * lx
+        s11 += fy * ly
+        s12 += fy * lz
+        s20 += fz * lx
+        s21 += fz * ly
+        s22 += fz * lz
+        m0 += kn * (nx * lx) ** 2
+        m1 += kn * (ny * ly) ** 2
+        m2 += kn * (nz * lz) ** 2
+        bm += kn * d2
         if law == 0:
             e = 0.4 * fne * h
         else:
             e = 0.5 * fne * h
         if kt > 0.0:
             e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
-        out[13] += e
-        out[14] += 1.0
-        out[15] += fne
-        if h > out[16]:
-            out[16] = h
+        eel += e
+        ncont += 1.0
+        sfn += fne
+        hmax = max(hmax, h)
+    out[0] = s00
+    out[1] = s01
+    out[2] = s02
+    out[3] = s10
+    out[4] = s11
+    out[5] = s12
+    out[6] = s20
+    out[7] = s21
+    out[8] = s22
+    out[9] = m0
+    out[10] = m1
+    out[11] = m2
+    out[12] = bm
+    out[13] = eel
+    out[14] = ncont
+    out[15] = sfn
+    out[16] = hmax
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def kinetic(v, w, mass, inertia, out):
     """Kinetic stress × V (Σ m v⊗v) and kinetic energy into ``out``."""
-    for q in range(9):
-        out[O_SIGK + q] = 0.0
+    k00 = k01 = k02 = k11 = k12 = k22 = 0.0
     ek = 0.0
     for i in range(v.shape[0]):
         m = mass[i]
-        for a in range(3):
-            for b in range(3):
-                out[O_SIGK + 3 * a + b] += m * v[i, a] * v[i, b]
-        ek += 0.5 * m * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
-        ek += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
-    out[O_EKIN] = ek
+        vx = v[i, 0]
+        vy = v[i, 1]
+        vz = v[i, 2]
+        k00 += m * vx * vx
+        k01 += m * vx * vy
+        k02 += m * vx * vz
+        k11 += m * vy * vy
+        k12 += m * vy * vz
+        k22 += m * vz * vz
+        ek += inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+    out[O_SIGK + 0] = k00
+    out[O_SIGK + 1] = k01
+    out[O_SIGK + 2] = k02
+    out[O_SIGK + 3] = k01
+    out[O_SIGK + 4] = k11
+    out[O_SIGK + 5] = k12
+    out[O_SIGK + 6] = k02
+    out[O_SIGK + 7] = k12
+    out[O_SIGK + 8] = k22
+    out[O_EKIN] = 0.5 * (ek + k00 + k11 + k22)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def control_rates(out, par, ipar, L):
     """Diagonal velocity gradient L (1/s) of the cell from the current stress.
 
     Stress-controlled axis a: L_aa = (σ_aa − σ*_a) / (M_a τ), M_a the affine stiffness
     estimate (Pa), τ the response time; isotropic mode: the same L for the three axes from
-    P and the affine bulk modulus, L = (P − P*) / (3 B τ).  |L_aa| ≤ rate cap, which is also
-    the rate when no contact carries load (M = 0).  Other axes: prescribed L_aa.
+    P and the affine bulk modulus, L = (P − P*) / (3 B τ).  τ = max(τ_set, c T), T =
+    V^{1/3} √(ρ/M) the time sound takes to cross the cell at the affine modulus, so the
+    loop is never faster than the packing can respond (stable: gain × delay ≤ 1/c).
+    |L_aa| ≤ rate cap, which is also the rate when no contact carries load (M = 0).
+    Other axes: prescribed L_aa.
     """
     vol = par[P_VOL]
-    tau = par[P_TAU]
     cap = par[P_RATECAP]
+    side = vol ** (1.0 / 3.0)
+    rho = par[P_MTOT] / vol
     for a in range(3):
         for b in range(3):
             L[a, b] = 0.0
@@ -438,6 +485,7 @@ def control_rates(out, par, ipar, L):
         bmod = out[O_BMOD] / (9.0 * vol)
         err = p - par[P_TARGET]
         if bmod > 0.0:
+            tau = max(par[P_TAU], par[P_TAUC] * side * math.sqrt(rho / bmod))
             r = err / (3.0 * bmod * tau)
         else:
             r = -cap if err < 0.0 else cap
@@ -451,6 +499,7 @@ def control_rates(out, par, ipar, L):
             mod = out[O_MOD + a] / vol
             err = sig - par[P_TARGET + a]
             if mod > 0.0:
+                tau = max(par[P_TAU], par[P_TAUC] * side * math.sqrt(rho / mod))
                 r = err / (mod * tau)
             else:
                 r = -cap if err < 0.0 else cap
@@ -459,7 +508,7 @@ def control_rates(out, par, ipar, L):
             L[a, a] = par[P_RATE + a]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def run_steps(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, Fref,
               pi, pj, pk, ft, nold, hold, npair, cnt, par, ipar, fire, out):
     """Advance up to ``nsteps`` leapfrog steps; stop early when the neighbour list expires.

@@ -46,7 +46,7 @@ class Check:
 
     force_residual: max |ΣF| over non-rattlers / ⟨F_N⟩; torque_residual: max |ΣΓ| /
     (⟨F_N⟩ ⟨d⟩); stress (3, 3) Pa contact part, compression positive; pressure Pa;
-    kinetic: E_kin / E_elastic; z = 2 N_c / N; zstar (backbone); rattler_fraction; phi.
+    kinetic: E_kin (non-rattlers) / E_elastic; z = 2 N_c / N; zstar (backbone); rattler_fraction; phi.
     """
 
     force_residual: float
@@ -69,11 +69,14 @@ class Engine:
     ----------
     positions : (N, 3) m;  radii : (N,) m;  box : Box;  law : HertzMindlin or Linear;
     density : kg/m³;  zeta : normal damping, fraction of critical;  skin : neighbour-list
-    skin (m, default 0.15 × mean diameter);  contact_forces : optional tangential springs.
+    skin (m, default 0.15 × mean diameter);  contact_forces : optional tangential springs;
+    sort : reorder grains by cell at rebuilds (default: N ≥ 256).  Outputs (to_packing,
+    contact_forces) always use the original grain order.
     """
 
     def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
-                 zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None):
+                 zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None,
+                 sort: bool | None = None):
         pos = np.ascontiguousarray(positions, dtype=float)
         rad = np.ascontiguousarray(radii, dtype=float)
         n = rad.shape[0]
@@ -82,6 +85,9 @@ class Engine:
         if n < 2:
             raise InputError("md: need at least two grains")
         self.n = n
+        # sort grains by cell at rebuilds (cache locality); pointless below a few hundred
+        self.sort = n >= 256 if sort is None else bool(sort)
+        self.order = np.arange(n)  # original index of each engine slot
         self.radii = rad.copy()
         self.density = float(density)
         self.mass = self.density * 4.0 / 3.0 * math.pi * rad**3
@@ -107,6 +113,8 @@ class Engine:
         self.par[K.P_RMAX] = float(rad.max())
         self.par[K.P_VOL] = float(np.linalg.det(self.H))
         self.par[K.P_FIRE:K.P_FIRE + 7] = [0, 0, 1.1, 0.5, 0.1, 0.99, 5]
+        self.par[K.P_TAUC] = 2.0
+        self.par[K.P_MTOT] = float(self.mass.sum())
         self.set_law(law)
         self.set_damping(zeta)
         self.step = 0
@@ -147,7 +155,8 @@ class Engine:
         self.par[K.P_RATECAP] = 0.0
 
     def set_pressure_control(self, pressure: float, tau: float, rate_cap: float) -> None:
-        """Isotropic control: L = (P − P*) / (3 B_aff τ), |L| ≤ rate_cap (1/s)."""
+        """Isotropic control: L = (P − P*) / (3 B_aff τ'), |L| ≤ rate_cap (1/s), τ' = max(τ,
+        2 × the sound-crossing time of the cell at B_aff) (s)."""
         self.ipar[K.I_ISO] = 1
         self.par[K.P_TARGET:K.P_TARGET + 3] = float(pressure)
         self.par[K.P_TAU] = float(tau)
@@ -246,12 +255,22 @@ class Engine:
         return nc
 
     def _rebuild(self, initial_forces: ContactForces | None = None, update: int = 1) -> None:
-        """Wrap positions, rebuild the neighbour list, carry the springs, recompute forces
-        (``update = 1``: the force evaluation of a step; 0: a static evaluation)."""
+        """Wrap positions, sort grains by cell (large systems), rebuild the neighbour list,
+        carry the springs, recompute forces (``update = 1``: the force evaluation of a step;
+        0: a static evaluation)."""
         shift = np.zeros((self.n, 3), np.int64)
         K.wrap_fractional(self.s, shift)
-        old = (self.pi, self.pj, self.pk, self.ft, self.nold, self.hold, self.npair)
+        # springs to carry, as an "old pair list" in the wrapped frame, current indices
+        if initial_forces is not None:
+            oi, oj, ok, oft, onold, ohold = self._carried(initial_forces, shift)
+        else:
+            live = self.hold[:self.npair] > 0
+            oi, oj = self.pi[:self.npair][live], self.pj[:self.npair][live]
+            ok = self.pk[:self.npair][live] + shift[oj] - shift[oi]
+            oft, onold, ohold = self.ft[:self.npair][live], self.nold[:self.npair][live], self.hold[:self.npair][live]
         ncell = self._ncell()
+        if self.sort and ncell[0] > 0:
+            oi, oj, ok, oft, onold = self._sort_by_cell(ncell, oi, oj, ok, oft, onold)
         while True:
             pi = np.zeros(self.cap, np.int64)
             pj = np.zeros(self.cap, np.int64)
@@ -263,13 +282,9 @@ class Engine:
         ft = np.zeros((self.cap, 3))
         nold = np.zeros((self.cap, 3))
         hold = np.zeros(self.cap)
-        if initial_forces is not None:
-            oi, oj, ok, oft, onold, ohold, onp = self._carried(initial_forces, shift)
-            shift0 = np.zeros_like(shift)
-            lost = K.transfer_history(self.n, oi, oj, ok, oft, onold, ohold, onp, shift0,
-                                      pi, pj, pk, ft, nold, hold, npair)
-        else:
-            lost = K.transfer_history(self.n, *old, shift, pi, pj, pk, ft, nold, hold, npair)
+        old = [np.ascontiguousarray(a) for a in (oi, oj, ok, oft, onold, ohold)]
+        lost = K.transfer_history(self.n, *old, len(oi), np.zeros((self.n, 3), np.int64),
+                                  pi, pj, pk, ft, nold, hold, npair)
         if lost and initial_forces is None:  # pragma: no cover - would be a bug of the list
             raise RuntimeError(f"md: {lost} contacts lost at a neighbour-list rebuild")
         self.pi, self.pj, self.pk, self.ft, self.nold, self.hold, self.npair = pi, pj, pk, ft, nold, hold, npair
@@ -277,6 +292,27 @@ class Engine:
         self.Fref = self.Hinv.copy()
         self.n_rebuilds += 1
         self._forces(update)
+
+    _PER_GRAIN = ("s", "v", "w", "F", "T", "radii", "mass", "inertia", "cnt", "order")
+
+    def _sort_by_cell(self, ncell, oi, oj, ok, oft, onold):
+        """Reorder the grains by cell-list cell (neighbours close in memory: the force loop
+        then reads mostly from L1/L2 cache); remap the carried pairs (i < j kept: a pair
+        whose order flips has its image, spring and normal negated)."""
+        c = np.minimum((self.s * ncell).astype(np.int64), ncell - 1)
+        cid = (c[:, 0] * ncell[1] + c[:, 1]) * ncell[2] + c[:, 2]
+        perm = np.argsort(cid, kind="stable")
+        if np.array_equal(perm, np.arange(self.n)):
+            return oi, oj, ok, oft, onold
+        for name in self._PER_GRAIN:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(self.n)
+        oi, oj = inv[oi], inv[oj]
+        flip = oi > oj
+        oi, oj = np.where(flip, oj, oi), np.where(flip, oi, oj)
+        sign = np.where(flip, -1, 1)[:, None]
+        return oi, oj, ok * sign, oft * sign, onold * sign
 
     def _carried(self, cf: ContactForces, shift):
         """Carried contact forces as an 'old pair list' in the wrapped frame (i < j)."""
@@ -292,8 +328,7 @@ class Engine:
         h = self.radii[i] + self.radii[j] - d
         nrm = l / d[:, None]
         t = t - np.sum(t * nrm, axis=1)[:, None] * nrm
-        return (np.ascontiguousarray(i), np.ascontiguousarray(j), np.ascontiguousarray(k), np.ascontiguousarray(t),
-                np.ascontiguousarray(nrm), np.ascontiguousarray(h), len(i))
+        return i, j, k, t, nrm, h
 
     def _forces(self, update: int) -> None:
         K.compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
@@ -373,14 +408,18 @@ class Engine:
             fres = tres = math.inf
         sig = out[K.O_SIG:K.O_SIG + 9].reshape(3, 3) / self.volume
         eel = out[K.O_EEL]
-        ek = self.kinetic_energy
+        # kinetic energy of the non-rattlers only: a rattler may keep spinning or flying in
+        # its cage without affecting the static state (its velocity is dropped on output)
+        ek = float(0.5 * np.sum(self.mass[active, None] * self.v[active] ** 2)
+                   + 0.5 * np.sum(self.inertia[active, None] * self.w[active] ** 2))
         kin = ek / eel if eel > 0 else (0.0 if ek == 0 else math.inf)
         zs = coordination_backbone(pairs, ratt) if nc else 0.0
         return Check(fres, tres, sig, float(np.trace(sig) / 3.0), kin, float(fmean), 2.0 * nc / self.n, zs,
                      float(ratt.mean()), self.phi, nc)
 
     def contact_forces(self) -> ContactForces:
-        """The contacts now overlapping with their elastic normal force and spring force."""
+        """The contacts now overlapping with their elastic normal force and spring force
+        (original grain indices, i < j, sorted by (i, j, image))."""
         mask = self.contact_mask()
         i = self.pi[:self.npair][mask]
         j = self.pj[:self.npair][mask]
@@ -391,13 +430,26 @@ class Engine:
         rs = self.radii[i] * self.radii[j] / (self.radii[i] + self.radii[j])
         fn = np.asarray(self.law.normal_force(h, rs), dtype=float)
         ft = np.where((self.hold[:self.npair][mask] > 0)[:, None], self.ft[:self.npair][mask], 0.0)
+        i, j = self.order[i], self.order[j]
+        flip = i > j
+        i, j = np.where(flip, j, i), np.where(flip, i, j)
+        sign = np.where(flip, -1, 1)[:, None]
+        k, ft = k * sign, ft * sign
         order = np.lexsort((k[:, 2], k[:, 1], k[:, 0], j, i))
         return ContactForces(i[order], j[order], k[order], fn[order], ft[order])
+
+    def positions(self) -> np.ndarray:
+        """Cartesian positions (N, 3) in the original grain order, m."""
+        pos = np.empty((self.n, 3))
+        pos[self.order] = self.s @ self.H.T
+        return pos
 
     def to_packing(self, material: Material | None = None, metadata: dict | None = None) -> Packing:
         """The current state as a Packing (positions H s, fractional coordinates near [0, 1))."""
         material = Material(self.law, self.density, "glass") if material is None else material
-        return Packing(self.s @ self.H.T, self.radii, self.box, material, metadata or {}, self.contact_forces())
+        rad = np.empty(self.n)
+        rad[self.order] = self.radii
+        return Packing(self.positions(), rad, self.box, material, metadata or {}, self.contact_forces())
 
     @classmethod
     def from_packing(cls, packing: Packing, law: Law | None = None, **kwargs) -> "Engine":
@@ -409,14 +461,14 @@ class Engine:
 
     # ------------------------------------------------------------------ checkpoints
     _STATE = ("s", "v", "w", "F", "T", "H", "Hinv", "L", "sref", "Fref", "pi", "pj", "pk", "ft", "nold", "hold",
-              "cnt", "out", "par", "ipar", "dyn", "radii", "mass", "inertia")
+              "cnt", "out", "par", "ipar", "dyn", "radii", "mass", "inertia", "order")
 
     def state_dict(self) -> dict:
         """Everything needed to continue bit-for-bit (arrays copied)."""
         d = {name: np.array(getattr(self, name)) for name in self._STATE}
         d.update(npair=self.npair, step=self.step, time=self.time, n_rebuilds=self.n_rebuilds, cap=self.cap,
                  skin=self.skin, density=self.density, zeta=self.zeta, dt=getattr(self, "dt", 0.0),
-                 law=self.law.to_dict())
+                 law=self.law.to_dict(), sort=self.sort)
         return d
 
     @classmethod
@@ -427,6 +479,7 @@ class Engine:
         for name in cls._STATE:
             setattr(self, name, np.array(d[name]))
         self.n = int(self.radii.shape[0])
+        self.sort = bool(d["sort"])
         for name in ("npair", "step", "n_rebuilds", "cap"):
             setattr(self, name, int(d[name]))
         for name in ("time", "skin", "density", "zeta", "dt"):

@@ -33,8 +33,8 @@ class Criteria:
 
     force: max net force on a non-rattler / ⟨F_N⟩;  torque: max net torque / (⟨F_N⟩ ⟨d⟩);
     pressure: |σ_aa/σ*_a − 1| on stress-controlled axes (|P/P* − 1| isotropic);
-    kinetic: E_kin / E_elastic (kinetic energy of the peculiar motion over the elastic
-    energy stored in the contacts).
+    kinetic: E_kin / E_elastic (kinetic energy of the non-rattlers' peculiar motion over the
+    elastic energy stored in the contacts).
     """
 
     force: float = 1e-4
@@ -57,12 +57,19 @@ class Settings:
     """Numerical parameters of the protocols (defaults: docs/md.md).
 
     dt_fraction: step = dt_fraction × τ_c (τ_c collision time at force P⟨d⟩²);
-    zeta: normal damping (fraction of critical) during assembly;
+    zeta: normal damping (fraction of critical) of frictionless phases: strong, so that a
+    frictionless assembly does not crystallise; zeta_frictional: that of phases with
+    friction: weak, more elastic collisions give denser frictional states (docs/md.md);
     skin: neighbour-list skin / ⟨d⟩;
     phi_gas: solid fraction of the initial granular gas;
+    gas_speed: r.m.s. speed of its random initial velocities, in ⟨d⟩/√(m/(P d)) (0: at rest);
     inertia_gas: rate cap (as an inertia number I = ε̇ √(m/(P d))) while Φ < phi_dense;
     inertia: rate cap of the compaction once Φ ≥ phi_dense, and of the equilibration;
-    tau: response time of the stress controller, in inertial times;
+    tau: response time of the stress controller, in inertial times (floored at twice the
+    sound-crossing time of the cell, see _kernels.control_rates), frictionless phases;
+    tau_frictional: the same with friction — a slower approach to the target pressure
+    gives denser frictional states (docs/md.md, validation), a frictionless assembly
+    hardly depends on it;
     mix_time: duration of the constant-volume mixing of state C, in units of the
     time a grain at the mixing speed needs to cross the dilation gap;
     check_every: steps between static checks; max_inertial_times: cap of a phase.
@@ -70,12 +77,15 @@ class Settings:
 
     dt_fraction: float = 0.04
     zeta: float = 0.98
+    zeta_frictional: float = 0.05
     skin: float = 0.15
     phi_gas: float = 0.30
+    gas_speed: float = 0.3
     phi_dense: float = 0.50
     inertia_gas: float = 0.05
     inertia: float = 1e-3
-    tau: float = 1.0
+    tau: float = 0.05
+    tau_frictional: float = 1.0
     fire_dt_max: float = 2.0
     mix_time: float = 20.0
     check_every: int = 200
@@ -258,6 +268,14 @@ def random_gas(n: int, phi: float, diameter: float, rng=None, density: float = 2
     return Packing(s * side, rad, Box(H), Material(law, density, "glass"), {"made_by": "quasistatic.md.random_gas"})
 
 
+def _tau(s: Settings, law: Law) -> float:
+    return s.tau if is_frictionless(law) else s.tau_frictional
+
+
+def _zeta(s: Settings, law: Law) -> float:
+    return s.zeta if is_frictionless(law) else s.zeta_frictional
+
+
 def _dt(eng: Engine, s: Settings, pressure: float) -> float:
     return s.dt_fraction * eng.collision_time(pressure)
 
@@ -281,10 +299,10 @@ def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | Non
     ti = eng.inertial_time(pressure)
     if setup:
         eng.set_law(law)
-        eng.set_damping(s.zeta if zeta is None else zeta)
+        eng.set_damping(_zeta(s, law) if zeta is None else zeta)
         eng.set_dt(_dt(eng, s, pressure))
         eng.set_fire(False)
-        eng.set_pressure_control(pressure, s.tau * ti, s.inertia_gas / ti)
+        eng.set_pressure_control(pressure, _tau(s, law) * ti, s.inertia_gas / ti)
     max_steps = int(s.max_inertial_times * ti / eng.dt)
 
     def stop(c: Check, done: int) -> bool:
@@ -293,7 +311,7 @@ def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | Non
             eng.par[K.P_RATECAP] = s.inertia / ti
         # time step follows the overlaps
         eng.set_dt(_dt(eng, s, pressure))
-        return abs(c.pressure / pressure - 1.0) < 0.02 and c.kinetic < 1e-3
+        return abs(c.pressure / pressure - 1.0) < 0.02 and c.kinetic < 1e-2
     return run.loop(name, pressure, stop, max_steps, done)
 
 
@@ -307,10 +325,10 @@ def equilibrate(run: Run, name: str, pressure: float, law: Law) -> Check:
     ti = eng.inertial_time(pressure)
     if setup:
         eng.set_law(law)
-        eng.set_damping(s.zeta)
+        eng.set_damping(_zeta(s, law))
         eng.set_dt(_dt(eng, s, pressure))
         eng.set_fire(True, s.fire_dt_max)
-        eng.set_pressure_control(pressure, s.tau * ti, s.inertia / ti)
+        eng.set_pressure_control(pressure, _tau(s, law) * ti, s.inertia / ti)
     max_steps = int(s.max_inertial_times * ti / eng.dt)
     c = run.loop(name, pressure, _equilibrium_stop(s, pressure), max_steps, done, best_of=_score(s, pressure))
     eng.set_fire(False)
@@ -360,8 +378,8 @@ STATES = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3}
 def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, seed=0, mu: float = 0.3,
                   material: Material | None = None, diameter: float = 1e-3, settings: Settings | None = None,
                   progress=True, checkpoint=None, checkpoint_interval: float = 60.0,
-                  return_run: bool = False) -> Packing:
-    """An equilibrated isotropic packing made by recipe A, B, C or D (SCIENCE.md §3).
+                  return_run: bool = False, **overrides) -> Packing:
+    """An equilibrated isotropic packing made by recipe A, B, C or D (docs/science.md §3).
 
     A: frictionless assembly; B: μ0 = 0.02; C: A dilated ×1.005, mixed at constant volume,
     recompressed with μ; D: μ0 = μ.  Final friction ``mu`` (0.3), pressure ``pressure``
@@ -380,6 +398,8 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     material = Material.glass() if material is None else material
     final_law = material.law.with_friction(mu)
     s = Settings() if settings is None else settings
+    if overrides:
+        s = replace(s, **overrides)
     if isinstance(seed, np.random.Generator):
         raise InputError("prepare_state: give an integer seed (it is recorded and names the checkpoint run)")
     seed = int(seed)
@@ -392,6 +412,12 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     if run.engine is None:
         gas = random_gas(n, s.phi_gas, diameter, rng_gas, material.density, final_law)
         run.engine = Engine.from_packing(gas, skin=s.skin * diameter)
+        if s.gas_speed > 0:
+            eng = run.engine
+            v = rng_gas.normal(size=(n, 3))
+            v -= v.mean(axis=0)
+            v *= s.gas_speed * diameter / eng.inertial_time(pressure) / math.sqrt(np.mean(np.sum(v * v, axis=1)))
+            eng.v[:] = v[eng.order]
     mu0 = STATES[state] if state != "D" else mu
     law0 = final_law.with_friction(mu0)
     compact(run, "compact", pressure, law0)
@@ -406,8 +432,6 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
         "made_by": "quasistatic.md.prepare_state", "state": state, "mu0": mu0, "mu": mu, "seed": seed,
         "pressure_target": float(pressure), "n": n, "settings": s.to_dict(), "cpu_seconds_this_process": cpu,
     })
-    if run.checkpoint is not None:
-        run.save_checkpoint(0)
     if return_run:
         return pack, run
     return pack
@@ -417,10 +441,10 @@ def _final_packing(run: Run, material: Material, c: Check, target: float, meta: 
     eng = run.engine
     meta = dict(meta)
     meta.update({
-        "steps": eng.step, "md_time": eng.time, "phi": c.phi, "z": c.z, "zstar": c.zstar,
+        "steps": int(eng.step), "md_time": float(eng.time), "phi": c.phi, "z": c.z, "zstar": c.zstar,
         "rattler_fraction": c.rattler_fraction, "residuals": {
             "force": c.force_residual, "torque": c.torque_residual, "pressure": c.pressure / target - 1.0,
-            "kinetic": c.kinetic},
+            "kinetic": float(c.kinetic)},
         "criteria": asdict(run.settings.criteria),
     })
     eng.v[:] = 0.0
@@ -448,21 +472,22 @@ def compress_isotropic(packing: Packing, pressures, *, settings: Settings | None
     if run.engine is None:
         run.engine = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()))
     out = []
-    for p in pressures:
+    for k, p in enumerate(pressures):
+        key = f"packing_{k}"
         compact(run, f"compress {p:.3g}", p, law)
         try:
             c = equilibrate(run, f"equil {p:.3g}", p, law)
         except ConvergenceError as err:
             err.done = out
             raise
-        if run.phase < run.resume_phase:
-            # completed before the resumed checkpoint: its packing is stored in the results
-            pk = run.results.get(f"packing_{p:.6g}")
-            out.append(pk)
+        if key in run.results:  # finished before the checkpoint this run resumed from
+            out.append(run.results[key])
             continue
         meta_p = dict(packing.metadata)
         meta_p.update({"made_by": "quasistatic.md.compress_isotropic", "pressure_target": p, "path": pressures})
-        out.append(_final_packing(run, packing.material, c, p, meta_p))
+        pk = _final_packing(run, packing.material, c, p, meta_p)
+        run.results[key] = pk
+        out.append(pk)
     if return_run:
         return out, run
     return out

@@ -1,0 +1,59 @@
+"""``quasistatic classify FILE``: which of the states A, B, C, D a packing resembles."""
+
+from __future__ import annotations
+
+from ._common import print_json, read_any, table
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "classify", help="state classification (A/B/C/D-like) from (phi, z*) or from the wave speeds",
+        description="Which of the isotropic states A, B, C, D a packing resembles: from its solid fraction "
+                    "and backbone coordination (phi, z*), and from what an experiment measures, (phi, V_P, V_S), "
+                    "with z* inferred from the moduli. Reference: the table shipped with quasistatic "
+                    "(docs/classify.md).",
+    )
+    p.add_argument("file", help="packing file (quasistatic HDF5 or any format the loaders read)")
+    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
+    p.add_argument("--route", choices=("phi-z", "speeds", "both"), default="both",
+                   help="phi-z: from (phi, z*); speeds: from (phi, V_P, V_S) only; both (default)")
+    p.add_argument("--table", metavar="JSON", default=None,
+                   help="reference table (default: quasistatic/data/classify_reference.json)")
+    p.add_argument("--json", action="store_true", help="print the full result as JSON")
+    p.set_defaults(func=run)
+
+
+def _rows(c):
+    rows = [[s, f"{c.distances[s]:.3f}", f"{c.probabilities[s]:.4f}", "<-" if s == c.label else ""]
+            for s in sorted(c.distances)]
+    return rows
+
+
+def run(args) -> int:
+    from ..classify import ReferenceTable, classify
+    from ..elasticity import elastic_tensor
+
+    packing = read_any(args.file, index=args.index)
+    ref = ReferenceTable.load(args.table)
+    result = elastic_tensor(packing)
+    c = classify(result, table=ref, route=args.route, young=getattr(packing.material.law, "E", None),
+                 poisson=getattr(packing.material.law, "nu", None))
+    if args.json:
+        print_json(c.to_dict())
+        return 0
+    print(f"{args.file}: {packing!r}")
+    print(f"phi = {c.phi:.4f}   P = {c.pressure:.4g} Pa   z* = {c.zstar:.3f}   "
+          f"V_P = {result.wave_speed_p:.4g} m/s   V_S = {result.wave_speed_s:.4g} m/s")
+    print(f"reference: {ref!r}; clusters at P = {c.reference_pressure:.3g} Pa")
+    for r in (c, c.alternative):
+        if r is None:
+            continue
+        print(f"\nroute {r.route}: label {r.label}, confidence {r.confidence:.3f}, p-value {r.p_value:.3g}"
+              + ("  OUTLIER: resembles none of the states" if r.outlier else ""))
+        if r.route == "speeds":
+            print(f"z* inferred from the wave speeds: {r.zstar_inferred:.3f} +/- {r.zstar_sigma:.3f} "
+                  f"(measured {r.zstar:.3f})")
+        print(table(_rows(r), ["state", "distance/spread", "probability", ""]))
+    if c.flags:
+        print(f"\nflags: {', '.join(c.flags)}")
+    return 0

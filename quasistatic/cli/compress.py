@@ -1,0 +1,74 @@
+"""``quasistatic compress``: equilibrated states along an isotropic compression path."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ConvergenceError, InputError
+
+
+def _pressures(text: str):
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--pressures {text!r}: expected comma-separated numbers (Pa)") from None
+    if not values or any(not v > 0 for v in values):
+        raise InputError(f"--pressures {text!r}: pressures must be positive")
+    return values
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "compress", help="isotropic compression of an equilibrated packing through a list of pressures",
+        description="Compress the packing of FILE (with its contact forces and friction) isotropically through the "
+                    "given pressures, equilibrating at each; the output holds the series (labels = pressures) and "
+                    "/packing = the last state.",
+    )
+    p.add_argument("file", help="input HDF5 file (an equilibrated packing, e.g. from `quasistatic prepare`)")
+    p.add_argument("--pressures", required=True, help="comma-separated pressures in Pa, e.g. 1e4,1e5,1e6,1e7,1e8")
+    p.add_argument("--inertia", type=float, default=None, help="inertia-number cap (default 1e-3)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
+    p.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from .. import io
+    from ..md import Settings, compress_isotropic
+    from ._common import read_any, table
+
+    pressures = _pressures(args.pressures)
+    pack = read_any(args.file)
+    if pack.contact_forces is None:
+        print(f"{args.file}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
+    settings = Settings() if args.inertia is None else Settings(inertia=args.inertia)
+    out = Path(args.output)
+    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
+    try:
+        states, run_ = compress_isotropic(pack, pressures, settings=settings, progress=not args.quiet,
+                                          checkpoint=ckpt, checkpoint_interval=args.checkpoint_interval,
+                                          return_run=True)
+    except ConvergenceError as err:
+        best = getattr(err, "packing", None)
+        if best is not None:
+            bad = out.with_name(out.stem + ".unconverged.h5")
+            done = [p for p in getattr(err, "done", []) if p is not None]
+            io.save(bad, best, series=done + [best], labels=[f"{p.metadata.get('pressure_target', '?')}" for p in done]
+                    + ["unconverged"], log=getattr(err, "log", None))
+            raise ConvergenceError(f"{err} -> states so far saved to {bad}") from None
+        raise
+    io.save(out, states[-1], series=states, labels=[f"{p:g}" for p in pressures], log=run_.log_arrays(),
+            results={"compress": {"pressures": pressures,
+                                  "phi": [s.metadata["phi"] for s in states],
+                                  "z": [s.metadata["z"] for s in states],
+                                  "zstar": [s.metadata["zstar"] for s in states]}})
+    ckpt.unlink(missing_ok=True)
+    rows = [[f"{p:.3g}", f"{s.metadata['phi']:.5f}", f"{s.metadata['z']:.4f}", f"{s.metadata['zstar']:.4f}",
+             f"{s.metadata['rattler_fraction']:.4f}", f"{s.metadata['residuals']['force']:.1e}"]
+            for p, s in zip(pressures, states)]
+    print(table(rows, ["P (Pa)", "phi", "z", "z*", "x0", "force res"]))
+    print(f"-> {out}")
+    return 0

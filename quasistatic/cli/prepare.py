@@ -1,0 +1,81 @@
+"""``quasistatic prepare``: an equilibrated isotropic packing by recipe A, B, C or D."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ConvergenceError, InputError
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "prepare", help="make an equilibrated isotropic packing (recipes A-D, MD compaction)",
+        description="Compact a seeded granular gas of glass beads to mechanical equilibrium at the given pressure "
+                    "by recipe A (mu0=0), B (mu0=0.02), C (A dilated x1.005, mixed, recompressed) or D (mu0=0.3); "
+                    "final friction 0.3.  A checkpoint next to the output lets a killed run resume.",
+    )
+    p.add_argument("--state", choices=["A", "B", "C", "D"], default="A", help="recipe (default A)")
+    p.add_argument("--n", type=int, default=4000, help="number of grains (default 4000)")
+    p.add_argument("--pressure", type=float, default=1e4, help="target pressure, Pa (default 1e4)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--mu", type=float, default=0.3, help="final friction coefficient (default 0.3)")
+    p.add_argument("--zeta", type=float, default=None, help="normal damping, fraction of critical (default 0.98)")
+    p.add_argument("--inertia", type=float, default=None, help="inertia-number cap of the compaction (default 1e-3)")
+    p.add_argument("--dt-fraction", type=float, default=None, help="time step / collision time (default 0.04)")
+    p.add_argument("--max-inertial-times", type=float, default=None,
+                   help="give up a phase after this many inertial times sqrt(m/(P d)) (default 3000)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
+    p.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    p.set_defaults(func=run)
+
+
+def settings_from_args(args):
+    from ..md import Settings
+
+    kw = {}
+    if args.zeta is not None:
+        kw["zeta"] = args.zeta
+    if args.inertia is not None:
+        kw["inertia"] = args.inertia
+    if args.dt_fraction is not None:
+        kw["dt_fraction"] = args.dt_fraction
+    if args.max_inertial_times is not None:
+        kw["max_inertial_times"] = args.max_inertial_times
+    try:
+        return Settings(**kw)
+    except TypeError as exc:  # pragma: no cover
+        raise InputError(str(exc)) from None
+
+
+def run(args) -> int:
+    from .. import io
+    from ..md import prepare_state
+
+    out = Path(args.output)
+    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
+    if ckpt.exists() and not args.quiet:
+        print(f"resuming from checkpoint {ckpt}", file=sys.stderr)
+    try:
+        pack, run_ = prepare_state(
+            args.state, n=args.n, pressure=args.pressure, seed=args.seed, mu=args.mu,
+            settings=settings_from_args(args), progress=not args.quiet, checkpoint=ckpt,
+            checkpoint_interval=args.checkpoint_interval, return_run=True,
+        )
+    except ConvergenceError as err:
+        best = getattr(err, "packing", None)
+        if best is not None:
+            bad = out.with_name(out.stem + ".unconverged.h5")
+            io.save(bad, best, log=getattr(err, "log", None), results={"convergence_error": {"message": str(err)}})
+            raise ConvergenceError(f"{err} -> best state saved to {bad}") from None
+        raise
+    io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})
+    ckpt.unlink(missing_ok=True)
+    md = pack.metadata
+    print(f"state {args.state}: n = {pack.n}, phi = {md['phi']:.5f}, z = {md['z']:.4f}, z* = {md['zstar']:.4f}, "
+          f"rattlers = {md['rattler_fraction']:.4f}, steps = {md['steps']}, "
+          f"residuals: force {md['residuals']['force']:.2e}, torque {md['residuals']['torque']:.2e}, "
+          f"pressure {md['residuals']['pressure']:+.2e} -> {out}")
+    return 0

@@ -1,0 +1,262 @@
+"""Physics of the MD engine: laws, collisions, tangential springs (small systems, fast)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from quasistatic import Box, HertzMindlin, Linear
+from quasistatic.md import Engine
+from quasistatic.md import _kernels as K
+from quasistatic.md.engine import law_constants
+
+R = 0.5e-3  # m
+RHO = 2500.0
+
+
+def pair(law, gap=0.0, zeta=0.0, side=10e-3, mu_law=None):
+    """Two grains of radius R on the x axis, centre distance 2R + gap, in a big cell."""
+    pos = np.array([[4e-3, 5e-3, 5e-3], [4e-3 + 2 * R + gap, 5e-3, 5e-3]])
+    return Engine(pos, [R, R], Box.cubic(side), law, RHO, zeta=zeta)
+
+
+@pytest.mark.parametrize("law", [HertzMindlin(70e9, 0.3, 0.3), HertzMindlin(1e6, 0.2, 0.5), Linear(1e4, 3e3, 0.3)])
+def test_kernel_law_matches_core_law(law):
+    code, c1, c2, c3 = law_constants(law)
+    for h in [1e-9, 3e-7, 2e-5]:
+        for rs in [0.25e-3, 1e-3]:
+            fn, kn, kt = K.law_eval(code, c1, c2, c3, h, rs)
+            assert fn == pytest.approx(float(law.normal_force(h, rs)), rel=1e-13)
+            assert kn == pytest.approx(float(law.normal_stiffness(h, rs)), rel=1e-13)
+            assert kt == pytest.approx(float(law.tangential_stiffness(h, rs)), rel=1e-13)
+
+
+@pytest.mark.parametrize("zeta", [0.05, 0.3, 0.7])
+def test_linear_restitution_matches_formula(zeta):
+    """e_N = exp(−πζ/√(1−ζ²)) for the damped linear oscillator.  The damping force uses the
+    half-step velocity, an O(dt/τ_c) error: at dt = τ_c/400 it is below 1e-3 (measured
+    2e-4 at ζ = 0.3, dt = τ_c/200); tolerance 2e-3."""
+    law = Linear(1e4, 5e3, 0.0)
+    e = pair(law, gap=0.2e-6, zeta=zeta)
+    ms = 0.5 * e.mass[0]
+    tc = math.pi * math.sqrt(ms / law.kn)
+    e.set_dt(tc / 400)
+    v0 = 0.01
+    e.v[0, 0], e.v[1, 0] = v0, -v0
+    e.run(2000)
+    assert e.npair == 1 and not e.contact_mask().any()  # collision over
+    en = (e.v[1, 0] - e.v[0, 0]) / (2 * v0)
+    expected = math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2))
+    assert en == pytest.approx(expected, abs=2e-3)
+    # momentum conserved exactly (Newton's third law in the half list)
+    assert abs(e.mass[0] * e.v[0, 0] + e.mass[1] * e.v[1, 0]) < 1e-15
+
+
+def gas(n=40, phi=0.25, seed=3, law=None, zeta=0.0, vscale=1.0):
+    from quasistatic.md import random_gas
+
+    law = law or HertzMindlin(70e9, 0.3, 0.0)
+    p = random_gas(n, phi, 2 * R, seed, RHO, law)
+    e = Engine.from_packing(p, zeta=zeta)
+    rng = np.random.default_rng(seed)
+    e.v[:] = rng.normal(size=(n, 3)) * vscale
+    e.v -= e.v.mean(axis=0)
+    e.w[:] = rng.normal(size=(n, 3)) * vscale / R
+    return e
+
+
+def total_energy(e):
+    """Kinetic energy at the synchronous velocity v_n = v_{n−1/2} + (dt/2) F/m (leapfrog
+    stores half-step velocities) plus the elastic energy of the contacts."""
+    dt = e.dt
+    v = e.v + 0.5 * dt * e.F / e.mass[:, None]
+    w = e.w + 0.5 * dt * e.T / e.inertia[:, None]
+    ek = 0.5 * np.sum(e.mass[:, None] * v**2) + 0.5 * np.sum(e.inertia[:, None] * w**2)
+    return ek + e.elastic_energy
+
+
+def test_energy_conservation_hertz_gas():
+    """No damping, no friction: a Hertz gas conserves energy over many collisions.
+
+    The step is τ_c/40 for the fastest head-on impact (Hertz τ_c shortens with speed).
+    Leapfrog is symplectic for smooth forces; the Hertz force's h^{3/2} onset is not
+    smooth, which leaves an O((dt/τ_c)²)-small random error per collision and no systematic
+    drift.  Over ~400 collisions the measured relative change is ~1e-5 and the largest
+    excursion (mid-collision, synchronous velocities) ~1e-4; tolerances 1e-4 and 1e-3.
+    That is ample for a step meant to resolve dissipative collisions (ζ ~ 1 removes
+    energy at a rate 1e5 times larger).
+    """
+    e = gas(vscale=1.0)
+    law = e.law
+    vmax = 2 * np.abs(e.v).max() * math.sqrt(3)
+    ms = 0.5 * e.mass[0]
+    rs = 0.5 * R
+    # maximum overlap of a head-on impact at vmax: ½ m* v² = (2/5)(4/3) E* √R* h^{5/2}
+    hmax = (0.5 * ms * vmax**2 / (0.4 * 4 / 3 * law.e_star * math.sqrt(rs))) ** 0.4
+    tc = math.pi * math.sqrt(ms / float(law.normal_stiffness(hmax, rs)))
+    e.set_dt(tc / 40)
+    e0 = total_energy(e)
+    seen = 0
+    energies = []
+    for _ in range(1000):
+        e.run(30)  # a collision lasts ~40 steps: each is seen about once
+        seen += int(e.contact_mask().sum())
+        energies.append(total_energy(e))
+    energies = np.array(energies) / e0 - 1
+    assert e.n_rebuilds > 5  # grains did move
+    assert seen > 200  # hundreds of collisions
+    assert abs(energies[-1]) < 1e-4, energies[-1]
+    assert np.abs(energies).max() < 1e-3, np.abs(energies).max()
+
+
+def test_momentum_and_friction_gas():
+    """With friction and damping, linear momentum is conserved and |F_T| ≤ μ F_N (elastic)
+    at every evaluation (checked on all stored springs after each step)."""
+    law = HertzMindlin(70e9, 0.3, 0.3)
+    e = gas(law=law, zeta=0.3, phi=0.3, n=60)
+    p0 = (e.mass[:, None] * e.v).sum(axis=0)
+    e.set_dt(2e-8)
+    worst = 0.0
+    sliding = 0
+    for _ in range(400):
+        e.run(5)
+        h = e.hold[:e.npair]  # the overlap the kernel used (recomputing it from the
+        m = h > 0  # positions loses ~1e-10 relative to cancellation in 2R − |l|)
+        h = h[m]
+        fn = law.normal_force(h, 0.5 * R)
+        ft = np.linalg.norm(e.ft[:e.npair][m], axis=1)
+        if len(ft):
+            r = ft / (law.mu * fn)
+            worst = max(worst, float(r.max()))
+            sliding += int((r > 1 - 1e-9).sum())
+    p1 = (e.mass[:, None] * e.v).sum(axis=0)
+    assert np.abs(p1 - p0).max() < 1e-12 * np.abs(e.mass[:, None] * e.v).sum()
+    assert worst <= 1 + 1e-12
+    assert sliding > 0  # the bound was actually reached
+
+
+def rotation(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+
+
+def kinematic(e):
+    """Make the grains infinitely heavy: velocities set by the test are not changed by the
+    forces (the kick adds F dt / m ≈ 0), so the motion is prescribed."""
+    e.mass[:] = 1e30
+    e.inertia[:] = 1e30
+    return e
+
+
+SHEAR = 5e-7  # m, tangential displacement of the loaded pair
+
+
+def loaded_pair(mu=0.9):
+    """Two Hertz grains pressed together (h = 2e-6 m, F_N ≈ 2.3 N) and sheared along y by
+    SHEAR (|F_T| ≈ 0.7 N < μ F_N): a loaded tangential spring."""
+    law = HertzMindlin(70e9, 0.3, mu)
+    e = kinematic(pair(law, gap=-2e-6))
+    e.set_dt(1e-8)
+    e.v[1, 1] = 1e-2  # j slides along +y relative to i
+    e.run(5000)
+    e.v[:] = 0.0
+    e.run(1)
+    return e
+
+
+def test_tangential_force_sign_and_magnitude():
+    """dF_T = −K_T δ: j moved +y relative to i, so the force by i on j points −y with
+    |F_T| = K_T δ (no sliding at these amplitudes)."""
+    e = loaded_pair()
+    ft = e.ft[0]
+    h = 2e-6
+    kt = float(e.law.tangential_stiffness(h, 0.5 * R))
+    delta = SHEAR
+    # the normal tilted by δ/d = 5e-4 and F_T turned with it: F_T ⊥ n, x-part ~ 5e-4 |F_T|
+    n = (e.s[1] - e.s[0]) @ e.H.T
+    n /= np.linalg.norm(n)
+    assert ft[1] < 0 and abs(ft[2]) < 1e-12 * abs(ft[1]) and abs(ft[0]) < 1e-3 * abs(ft[1])
+    assert abs(np.dot(ft, n)) < 1e-12 * abs(ft[1])
+    # |F_T| = K_T δ; sliding sideways opens the contact by δ²/(2d), 6e-5 of h, which
+    # lowers K_T (and rescales F_T) by 3e-5 relative: tolerance 1e-4
+    assert np.linalg.norm(ft) == pytest.approx(kt * delta, rel=1e-4)
+    # torques: −ℓ n × F_T on both grains, equal
+    ell = R - 0.5 * e.out[K.O_HMAX]
+    tq = -ell * np.cross(n, ft)
+    np.testing.assert_allclose(e.T[0], tq, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(e.T[1], tq, rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("axis", [(0, 0, 1), (1, 2, 0.5), (1, 0, 0)])
+def test_rigid_rotation_turns_tangential_force(axis):
+    """A rigidly rotated contacting pair (centres moved on the exact rotation, both grains
+    spinning with the pair) keeps |F_T| and F_T turns with it: F_T(θ) = Rot(θ) F_T(0).
+    Axis (1, 0, 0) is along the normal: only the spin term of the transport acts.
+
+    Error budget: with the mid-step normal the spurious slip is θ³|l|/12 per step of angle
+    θ, i.e. Θ θ² |l| K_T / 12 ≈ 3e-6 |F_T| after Θ = 0.4 rad at θ = 2e-4; tolerance 3e-5."""
+    e = loaded_pair()
+    ft0 = e.ft[0].copy()
+    h0 = e.out[K.O_HMAX]
+    omega = 200.0  # rad/s
+    dt = 1e-6
+    e.set_dt(dt)
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    rot = rotation(axis, omega * dt)
+    c = e.s.mean(axis=0) @ e.H.T
+    nsteps = 2000  # θ = 0.4 rad
+    for _ in range(nsteps):
+        r = e.s @ e.H.T
+        e.v[:] = ((r - c) @ rot.T - (r - c)) / dt
+        e.w[:] = omega * axis
+        e.run(1)
+    theta = omega * dt * nsteps
+    ft1 = e.ft[0]
+    assert e.out[K.O_HMAX] == pytest.approx(h0, rel=1e-9)
+    assert np.linalg.norm(ft1) == pytest.approx(np.linalg.norm(ft0), rel=3e-5)
+    np.testing.assert_allclose(ft1, rotation(axis, theta) @ ft0, atol=3e-5 * np.linalg.norm(ft0))
+
+
+def test_unloading_returns_no_more_energy_than_stored():
+    """Closed cycle: press (h1), shear by δ, unload to h2 < h1, shear back, reload to h1.
+    The work done on the contact over the cycle must be ≥ 0: the rescaling F_T ×
+    K_T(h2)/K_T(h1) makes the returned tangential energy F_T² K2/(2 K1²) ≤ F_T²/(2 K1).
+    Without it the cycle would return F_T²/(2 K2) > F_T²/(2 K1): work < 0."""
+    law = HertzMindlin(70e9, 0.3, 10.0)  # no sliding: a purely elastic test
+    e = kinematic(pair(law, gap=0.0))
+    dt = 1e-8
+    e.set_dt(dt)
+    rs = 0.5 * R
+    work = 0.0
+    force_prev = None
+
+    def move(vel, nsteps):
+        nonlocal work
+        for _ in range(nsteps):
+            f_before = e.F[1].copy()  # force on j before the step (elastic only: no damping)
+            e.v[:] = 0.0
+            e.v[1] = vel
+            e.run(1)
+            f_after = e.F[1]
+            work -= 0.5 * np.dot(f_before + f_after, np.asarray(vel) * dt)  # work done by the outside on j
+
+    v = 1e-2
+    move([-v, 0, 0], 300)  # press to h1 = 3e-8 m (300 steps of 1e-10 m)
+    h1 = e.out[K.O_HMAX]
+    work = 0.0  # the cycle starts here
+    move([0, v, 0], 100)  # shear δ = 1e-8 m
+    ft_loaded = np.linalg.norm(e.ft[0])
+    stored_t = 0.5 * ft_loaded**2 / float(law.tangential_stiffness(h1, rs))
+    move([v, 0, 0], 200)  # unload to h2 = h1/3 (F_T rescaled by √(h2/h1))
+    h2 = e.out[K.O_HMAX]
+    assert np.linalg.norm(e.ft[0]) == pytest.approx(ft_loaded * math.sqrt(h2 / h1), rel=1e-2)
+    move([0, -v, 0], 100)  # shear back
+    move([-v, 0, 0], 200)  # reload to h1
+    assert e.out[K.O_HMAX] == pytest.approx(h1, rel=1e-6)
+    k1 = float(law.tangential_stiffness(h1, rs))
+    k2 = float(law.tangential_stiffness(h2, rs))
+    # expected net dissipation of the ideal cycle: F_T²/(2K1) (1 − K2/K1) > 0, plus
+    # trapezoid errors O(dt²); compare to the stored tangential energy
+    assert work > 0
+    assert work == pytest.approx(stored_t * (1 - k2 / k1), rel=0.05)

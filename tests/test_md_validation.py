@@ -1,0 +1,44 @@
+"""Validation of the recipes against the ranges of issue 3 (slow: N = 4000, minutes each).
+
+Run with ``pytest -m slow tests/test_md_validation.py``; the numbers obtained on this
+project's machine are recorded in benchmarks/results/md_prepare.jsonl (benchmarks/md_prepare.py).
+"""
+
+import pytest
+
+from quasistatic.equilibrium import equilibrium_report
+from quasistatic.md import prepare_state
+
+RANGES = {
+    "A": ((0.634, 0.641), (5.9, 6.2)),
+    "B": (None, (5.6, 6.0)),
+    "C": ((0.628, 0.640), (4.3, 4.8)),
+    "D": ((0.588, 0.612), (4.3, 4.8)),
+}
+
+
+@pytest.fixture(scope="module")
+def states():
+    return {(s, seed): prepare_state(s, n=4000, pressure=1e4, seed=seed, progress=False)
+            for s in "ABCD" for seed in (1, 2)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("state", list("ABCD"))
+@pytest.mark.parametrize("seed", [1, 2])
+def test_state_in_range(states, state, seed):
+    p = states[(state, seed)]
+    assert equilibrium_report(p).is_equilibrium(1e-4)
+    (pr, zr) = RANGES[state]
+    if pr is not None:
+        assert pr[0] <= p.metadata["phi"] <= pr[1]
+    assert zr[0] <= p.metadata["zstar"] <= zr[1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+def test_state_contrasts(states, seed):
+    a, b, c, d = (states[(s, seed)].metadata for s in "ABCD")
+    assert c["phi"] >= d["phi"] + 0.015  # C as dense as A, much denser than D
+    assert a["zstar"] >= c["zstar"] + 1.0  # and as poorly coordinated as D
+    assert d["phi"] < b["phi"] < a["phi"] + 1e-3
