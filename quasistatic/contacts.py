@@ -116,9 +116,14 @@ def _candidate_pairs(packing: Packing, cutoff: float):
     i, j = np.where(swap, j, i), np.where(swap, i, j)
     k = np.where(swap[:, None], -k, k)
     keep = ~((i == j) & np.all(k == 0, axis=1))
-    key = np.column_stack([i, j, k])[keep]
-    key = np.unique(key, axis=0)  # sorted by (i, j, image)
-    return key[:, 0].astype(np.int64), key[:, 1].astype(np.int64), key[:, 2:].astype(np.int64), s
+    i, j, k = i[keep], j[keep], k[keep]
+    # one int64 key per pair, ordered as the rows (i, j, image): a 1-D unique is much faster
+    span = int(2 * shells.max() + 1)  # image differences lie in [-span + 1, span - 1]
+    width = 2 * span + 1
+    code = ((k[:, 0] + span) * width + (k[:, 1] + span)) * width + (k[:, 2] + span)
+    key = (i.astype(np.int64) * packing.n + j) * width**3 + code
+    _, first = np.unique(key, return_index=True)  # sorted by (i, j, image)
+    return i[first].astype(np.int64), j[first].astype(np.int64), k[first].astype(np.int64), s
 
 
 def find_contacts(packing: Packing, law: Law | None = None, *, use_carried_forces: bool = True,

@@ -63,17 +63,20 @@ def _spin_axis_blocks(packing: Packing, contacts: Contacts, grains: np.ndarray, 
     out = np.zeros((len(grains), 6, 5))
     li, lj = contacts.lever_arms(packing.radii)
     bi, bj = contacts.i[back], contacts.j[back]
-    pts_i = li[back, None] * contacts.normal[back]  # contact point relative to centre of i
-    pts_j = -lj[back, None] * contacts.normal[back]  # relative to centre of j
+    # contact points (relative to the centre) of every backbone contact seen from each of its
+    # two grains, grouped by grain with one sort
+    owner = np.concatenate([bi, bj])
+    pts = np.concatenate([li[back, None] * contacts.normal[back], -lj[back, None] * contacts.normal[back]])
+    order = np.argsort(owner, kind="stable")
+    owner, pts = owner[order], pts[order]
+    first = np.searchsorted(owner, grains)
     for row, g in enumerate(grains):
-        pts = np.concatenate([pts_i[bi == g], pts_j[bj == g]])
-        c1, c2 = pts[0], pts[1]
+        c1, c2 = pts[first[row]], pts[first[row] + 1]
         axis = c2 - c1
         axis = axis / np.linalg.norm(axis)
-        radius = packing.radii[g]
-        mode = np.concatenate([np.cross(c1, axis), radius * axis])
+        mode = np.concatenate([np.cross(c1, axis), packing.radii[g] * axis])
         mode /= np.linalg.norm(mode)
-        # orthonormal basis of the complement: last 5 left singular vectors of I − m mᵀ
+        # orthonormal basis of the complement: the first 5 left singular vectors of I − m mᵀ
         u, _, _ = np.linalg.svd(np.eye(6) - np.outer(mode, mode))
         out[row] = u[:, :5]
     return out
@@ -93,34 +96,30 @@ def reduce_dofs(packing: Packing, contacts: Contacts, system: StiffnessSystem, f
     two = np.nonzero((~ratt) & (counts == 2))[0] if p == 6 else np.zeros(0, np.int64)
     candidates = active[counts[active] > 2] if p == 6 else active
     pinned = int(candidates[0] if candidates.size else active[0])
-    rows, cols, vals = [], [], []
-    ncol = 0
-    scale = np.ones(p)
-    spin_blocks = dict(zip(two.tolist(), _spin_axis_blocks(packing, contacts, two, back))) if two.size else {}
-    for g in active:
-        rad = packing.radii[g]
-        if p == 6:
-            scale[3:] = 1.0 / rad
-        if g in spin_blocks:
-            block = spin_blocks[g] * scale[:, None]  # (6, 5)
-            if g == pinned:  # cannot happen (pinned grain has > 2 contacts), kept for safety
-                block = block[3:, :]
-            r, c = np.nonzero(np.abs(block) > 0)
-            rows.append(g * p + r)
-            cols.append(ncol + c)
-            vals.append(block[r, c])
-            ncol += block.shape[1]
-            continue
-        local = np.arange(3, p) if g == pinned else np.arange(p)
-        if local.size == 0:
-            continue
-        rows.append(g * p + local)
-        cols.append(ncol + np.arange(local.size))
-        vals.append(scale[local])
-        ncol += local.size
-    rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
-    cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
-    vals = np.concatenate(vals) if vals else np.zeros(0)
+    is_two = np.zeros(n, bool)
+    is_two[two] = True
+    # columns per active grain: 5 (two-contact spin removed), p − 3 (pinned), p otherwise
+    width = np.where(is_two[active], 5, np.where(active == pinned, p - 3, p))
+    start = np.concatenate([[0], np.cumsum(width)[:-1]])
+    ncol = int(width.sum())
+    scale = np.ones((n, p))
+    if p == 6:
+        scale[:, 3:] = 1.0 / packing.radii[:, None]  # unknowns R θ for rotations
+    plain = ~is_two[active]
+    g, st = active[plain], start[plain]
+    loc = np.tile(np.arange(p), (g.size, 1))
+    colm = st[:, None] + loc - np.where(g == pinned, 3, 0)[:, None]
+    keep = ~((g == pinned)[:, None] & (loc < 3))
+    rows, cols, vals = [(g[:, None] * p + loc)[keep]], [colm[keep]], [scale[g[:, None], loc][keep]]
+    if two.size:
+        pos = dict(zip(active.tolist(), start.tolist()))
+        for gg, blk in zip(two.tolist(), _spin_axis_blocks(packing, contacts, two, back)):
+            blk = blk * scale[gg][:, None]
+            rr, cc = np.nonzero(np.abs(blk) > 0)
+            rows.append(gg * p + rr)
+            cols.append(pos[gg] + cc)
+            vals.append(blk[rr, cc])
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
     q = sp.csr_matrix((vals, (rows, cols)), shape=(n * p, ncol))
     return Reduction(q, ratt, pinned, two, p)
 
