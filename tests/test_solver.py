@@ -110,3 +110,37 @@ def test_block_jacobi_inverts_blocks():
         blk = ap[np.ix_(idx, idx)] + 1e-3
         assert np.allclose(inv[np.ix_(idx, idx)] @ blk, np.eye(idx.size), atol=1e-12)
     assert np.count_nonzero(inv) == 9 + 4 + 16
+
+
+def test_cholmod_05_api_dispatch(monkeypatch):
+    """The 0.5 API (cho_factor(A, order=...) → factor.solve) is driven the same way.
+
+    scikit-sparse 0.5 does not build against Debian 12's SuiteSparse, so a stand-in with
+    that documented interface (backed by SciPy) checks our dispatch, orderings and errors."""
+    import types
+
+    calls = {}
+
+    class NotPD(Exception):
+        pass
+
+    NotPD.__name__ = "CholmodNotPositiveDefiniteError"
+
+    def cho_factor(a, order="default"):
+        assert isinstance(a, sp.csc_array)
+        calls["order"] = order
+        if np.any(a.diagonal() <= 0):
+            raise NotPD("matrix not positive definite")
+        lu = sp.linalg.splu(sp.csc_matrix(a))
+        return types.SimpleNamespace(solve=lu.solve, nnz=lu.L.nnz)
+
+    monkeypatch.setattr(linalg, "_cholmod", types.SimpleNamespace(cho_factor=cho_factor))
+    monkeypatch.setattr(linalg, "CHOLMOD_API", "0.5")
+    a = sp.csc_matrix(np.array([[2.0, -1, 0], [-1, 2, -1], [0, -1, 2]]))
+    f = linalg.factorize(a, method="cholmod")
+    assert calls["order"] == "nesdis" and f.method == "cholmod"
+    assert np.allclose(a @ f.solve(np.ones(3)), 1.0)
+    linalg.factorize(a, method="cholmod", ordering="amd")
+    assert calls["order"] == "amd"
+    with pytest.raises(q.IndefiniteStiffnessError):
+        linalg.factorize(sp.csc_matrix(np.diag([1.0, -1.0, 1.0])), method="cholmod")
