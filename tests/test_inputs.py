@@ -82,7 +82,7 @@ def test_hertz_law_formulas():
 def test_extreme_box_lengths_and_gas():
     with pytest.raises(q.InputError, match="box.matrix"):
         q.Box(np.diag([1e103, 1e103, 0.0]))
-    assert q.Box.cubic(1e103).volume > 0
+    assert q.Box.cubic(1e100).volume == pytest.approx(1e300)
     from quasistatic.equilibrium import equilibrium_report
     gas = q.Packing([[0.1, 0.1, 0.1], [0.5, 0.5, 0.5], [0.521, 0.5, 0.5]], [0.01, 0.0106, 0.0106], q.Box.cubic(1.0))
     rep = equilibrium_report(gas)
