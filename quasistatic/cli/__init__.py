@@ -17,7 +17,7 @@ from ..errors import QuasistaticError
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = (
     "demo", "lattice", "prepare", "compress", "moduli", "stability", "network", "texture", "classify",
-    "convert", "info",
+    "study", "report", "convert", "info",
 )
 
 

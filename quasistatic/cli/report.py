@@ -1,0 +1,22 @@
+"""``quasistatic report``: a Markdown report with figures on the packings of a folder."""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("report", help="Markdown report with figures on a study folder",
+                       description="Read every *.h5 of DIR and write a report: table of phi, z*, x0, B, G, V_P, "
+                                   "V_S, texture; V_P and V_S against P with power-law fits; moduli against z* "
+                                   "and phi; stability; classification; provenance (docs/report.md).")
+    p.add_argument("folder", metavar="DIR", help="folder of quasistatic HDF5 files (e.g. from quasistatic study)")
+    p.add_argument("-o", "--out", default=None, metavar="FILE", help="report file (default DIR/report.md)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..study import write_report
+
+    path = write_report(args.folder, args.out, quiet=args.quiet)
+    print(f"report written to {path}")
+    return 0

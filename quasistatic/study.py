@@ -1,0 +1,412 @@
+"""The isotropic-state study end to end: prepare and compress packings, then report on them.
+
+:func:`run_study` prepares, for each state and seed, a packing at the first pressure
+(:func:`quasistatic.md.prepare_state`) and compresses it through the others
+(:func:`quasistatic.md.compress_isotropic`), writing ``DIR/<state>_seed<k>.h5``: a series
+with one packing per pressure, labelled by the target pressure (Pa).  MD checkpoints are
+kept in ``DIR/.checkpoints``, so a killed study resumes; finished files are skipped.
+
+:func:`analyse` computes, for every packing of every file of a folder, Φ, z*, x0, B, G,
+V_P, V_S (:func:`quasistatic.elasticity.elastic_tensor` with its defaults, as
+``quasistatic moduli``), ⟨n3²⟩, ⟨n3⁴⟩ (:func:`quasistatic.texture.texture`), and per file
+the stability verdict at the lowest pressure and the classification near 10 kPa.
+:func:`write_report` turns that into a Markdown report with PNG figures (docs/report.md).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, QuasistaticError
+from .io import atomic_path, load, load_series, save
+
+__all__ = ["STATES", "STABILITY_MAX_GRAINS", "CLASSIFY_PRESSURE", "PowerLaw", "power_law_fit", "run_study",
+           "analyse", "write_report", "plot_study"]
+
+STATES = ("A", "B", "C", "D")
+#: Above this number of grains the stability analysis is skipped (its cost grows fast).
+STABILITY_MAX_GRAINS = 2000
+#: Pressure (Pa) at which samples are classified (the reference table's lowest level).
+CLASSIFY_PRESSURE = 1e4
+#: Reference pressure (Pa) of the power-law prefactors: V = a (P / P_REF)^b.
+P_REF = 1e4
+
+
+def _say(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+# ============================================================================== running
+def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = False, md_progress: bool = False,
+              **prepare_options) -> list[Path]:
+    """Prepare and compress every (state, seed); return the files written or found.
+
+    ``seeds``: iterable of integer seeds; ``pressures``: increasing target pressures (Pa),
+    the first is the preparation pressure.  Files already present are loaded, not recomputed.
+    """
+    states = [str(s).strip().upper() for s in states]
+    bad = [s for s in states if s not in STATES]
+    if bad or not states:
+        raise InputError(f"states: unknown state(s) {', '.join(bad) or '(none)'}; choose among A, B, C, D")
+    pressures = [float(p) for p in pressures]
+    if not pressures or any(not (p > 0 and math.isfinite(p)) for p in pressures):
+        raise InputError(f"pressures must be positive numbers, got {pressures}")
+    if any(b <= a for a, b in zip(pressures, pressures[1:])):
+        raise InputError(f"pressures must increase, got {pressures}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise InputError("seeds: give at least one seed")
+    from .md import compress_isotropic, prepare_state  # imports numba: only here
+
+    out = Path(out)
+    ckdir = out / ".checkpoints"
+    ckdir.mkdir(parents=True, exist_ok=True)
+    jobs = [(s, k) for s in states for k in seeds]
+    files = []
+    for j, (state, seed) in enumerate(jobs, 1):
+        stem = f"{state}_seed{seed}"
+        path = out / f"{stem}.h5"
+        tag = f"study [{j}/{len(jobs)}] {stem}"
+        if path.exists():
+            load_series(path)  # a present file must be readable
+            _say(f"{tag}: {path} exists, skipped", quiet)
+            files.append(path)
+            continue
+        first = ckdir / f"{stem}_prepared.h5"
+        if first.exists():
+            packing = load(first)
+            _say(f"{tag}: prepared packing loaded from {first}", quiet)
+        else:
+            _say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa ...", quiet)
+            packing = prepare_state(state, n=n, pressure=pressures[0], seed=seed, progress=md_progress,
+                                    checkpoint=ckdir / f"{stem}_prepare.ckpt", **prepare_options)
+            save(first, packing)
+        series = [packing]
+        if len(pressures) > 1:
+            _say(f"{tag}: compressing through {', '.join(f'{p:g}' for p in pressures[1:])} Pa ...", quiet)
+            series += compress_isotropic(packing, pressures[1:], progress=md_progress,
+                                         checkpoint=ckdir / f"{stem}_compress.ckpt")
+        save(path, series[0], series=series, labels=[f"{p:g}" for p in pressures])
+        for p in ckdir.glob(f"{stem}_*"):
+            p.unlink()
+        _say(f"{tag}: wrote {path}", quiet)
+        files.append(path)
+    if ckdir.exists() and not any(ckdir.iterdir()):
+        ckdir.rmdir()
+    return files
+
+
+# ============================================================================== fits
+@dataclass(frozen=True)
+class PowerLaw:
+    """Least-squares fit of ln y = ln a + b ln(x / x_ref): y = a (x/x_ref)^b.
+
+    ``exponent`` b and ``prefactor`` a with standard errors from the covariance of the fit
+    (residual variance × (XᵀX)⁻¹; NaN when there are no degrees of freedom), ``n`` points.
+    """
+
+    exponent: float
+    exponent_err: float
+    prefactor: float
+    prefactor_err: float
+    x_ref: float
+    n: int
+
+    def __call__(self, x):
+        return self.prefactor * (np.asarray(x, float) / self.x_ref) ** self.exponent
+
+
+def power_law_fit(x, y, x_ref: float = 1.0) -> PowerLaw:
+    """Fit y = a (x/x_ref)^b to positive data by linear least squares in log–log."""
+    x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+    if x.shape != y.shape or x.size < 2:
+        raise InputError(f"power_law_fit: need at least two (x, y) pairs of equal length, got {x.size}, {y.size}")
+    if np.any(~(x > 0)) or np.any(~(y > 0)) or not np.all(np.isfinite(x) & np.isfinite(y)):
+        raise InputError("power_law_fit: x and y must be positive and finite")
+    lx = np.log(x / x_ref)
+    if np.ptp(lx) == 0:
+        raise InputError("power_law_fit: all x are equal")
+    X = np.column_stack([np.ones_like(lx), lx])
+    coef, *_ = np.linalg.lstsq(X, np.log(y), rcond=None)
+    dof = x.size - 2
+    rss = float(np.sum((np.log(y) - X @ coef) ** 2))
+    cov = (rss / dof) * np.linalg.inv(X.T @ X) if dof > 0 else np.full((2, 2), np.nan)
+    a = math.exp(coef[0])
+    return PowerLaw(float(coef[1]), float(math.sqrt(cov[1, 1])), a, float(a * math.sqrt(cov[0, 0])),
+                    float(x_ref), int(x.size))
+
+
+# ============================================================================== analysis
+@dataclass
+class Sample:
+    """One file of a study: its packings' numbers, one row per pressure."""
+
+    path: Path
+    state: str
+    seed: object
+    n: int
+    rows: list = field(default_factory=list)
+    stability: str = ""
+    classification: dict | None = None
+    classification_note: str = ""
+    metadata: dict = field(default_factory=dict)
+    library_version: str = ""
+
+
+def _read(path: Path):
+    try:
+        packs, labels = load_series(path)
+        if not packs:
+            packs, labels = [load(path)], [None]
+    except QuasistaticError as exc:
+        raise InputError(f"{path}: cannot read: {str(exc).splitlines()[0]}") from None
+    except Exception as exc:  # noqa: BLE001 - any failure to read is reported the same way
+        raise InputError(f"{path}: cannot read: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                         ) from None
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            version = str(f.attrs.get("library_version", ""))
+    except OSError:  # pragma: no cover - read above
+        version = ""
+    return packs, labels, version
+
+
+def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GRAINS) -> list[Sample]:
+    """Numbers of every ``*.h5`` file of ``folder`` (module docstring), sorted by state and seed."""
+    from .classify import classify
+    from .elasticity import elastic_tensor
+    from .equilibrium import equilibrium_report
+    from .stability import stability
+    from .texture import texture
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder")
+    paths = sorted(folder.glob("*.h5"))
+    if not paths:
+        raise InputError(f"{folder}: no *.h5 files to report on")
+    samples = []
+    for path in paths:
+        packs, labels, version = _read(path)
+        meta = dict(packs[0].metadata)
+        s = Sample(path, str(meta.get("state", path.stem)), meta.get("seed"), packs[0].n, metadata=meta,
+                   library_version=version)
+        _say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains", quiet)
+        results = []
+        for k, (pk, label) in enumerate(zip(packs, labels)):
+            res = elastic_tensor(pk)
+            tex = texture(pk)
+            eq = equilibrium_report(pk)
+            target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", res.pressure))
+            s.rows.append({
+                "index": k, "pressure_target": target, "pressure": res.pressure, "phi": res.packing_fraction,
+                "zstar": res.coordination_backbone, "x0": res.rattler_fraction, "bulk": res.bulk_modulus,
+                "shear": res.shear_modulus, "vp": res.wave_speed_p, "vs": res.wave_speed_s,
+                "n2": tex.n2, "n4": tex.n4, "force_residual": eq.force_residual,
+            })
+            results.append(res)
+        low = int(np.argmin([r["pressure_target"] for r in s.rows]))
+        if s.n > stability_max:
+            s.stability = f"skipped ({s.n} grains > {stability_max}: the eigenvalue analysis is too costly)"
+        else:
+            st = stability(packs[low])
+            s.stability = f"{st.verdict} (at {s.rows[low]['pressure_target']:g} Pa; lowest eigenvalue/stiffness {st.margin:.3g})"
+        near = int(np.argmin([abs(math.log(r["pressure_target"] / CLASSIFY_PRESSURE)) for r in s.rows]))
+        c = classify(results[near])
+        s.classification = {"label": c.label, "confidence": c.confidence, "p_value": c.p_value,
+                            "route": c.route, "pressure": s.rows[near]["pressure_target"],
+                            "flags": list(c.flags)}
+        if abs(math.log(s.rows[near]["pressure_target"] / CLASSIFY_PRESSURE)) > 1e-6:
+            s.classification_note = f"no packing at {CLASSIFY_PRESSURE:g} Pa; classified at the nearest pressure"
+        samples.append(s)
+    samples.sort(key=lambda s: (s.state, str(s.seed), s.path.name))
+    return samples
+
+
+def fits(samples) -> dict:
+    """Power-law fits of V_P and V_S against the measured pressure, per state (≥ 2 pressures)."""
+    out = {}
+    for state in sorted({s.state for s in samples}):
+        rows = [r for s in samples if s.state == state for r in s.rows]
+        if len({r["pressure_target"] for r in rows}) < 2:
+            continue
+        p = [r["pressure"] for r in rows]
+        out[state] = {w: power_law_fit(p, [r[w] for r in rows], P_REF) for w in ("vp", "vs")}
+    return out
+
+
+# ============================================================================== figures
+_COLORS = {"A": "tab:blue", "B": "tab:orange", "C": "tab:green", "D": "tab:red"}
+
+
+def plot_study(samples, fit, folder) -> dict:
+    """Write the report's PNG figures into ``folder``; return {name: path}."""
+    from .plots import _figure, _save  # matplotlib (Agg canvas), imported lazily there
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    states = sorted({s.state for s in samples})
+    col = {st: _COLORS.get(st, f"C{k}") for k, st in enumerate(states)}
+    figs = {}
+
+    fig = _figure(6.0, 4.5)
+    ax = fig.add_subplot()
+    for st in states:
+        rows = [r for s in samples if s.state == st for r in s.rows]
+        p = np.array([r["pressure"] for r in rows])
+        for w, mk, name in (("vp", "o", "V_P"), ("vs", "s", "V_S")):
+            v = np.array([r[w] for r in rows])
+            ax.plot(p, v, mk, color=col[st], mfc="none" if w == "vs" else col[st], label=f"{st} ${name[0]}_{name[2]}$")
+            if st in fit:
+                f = fit[st][w]
+                pp = np.geomspace(p.min(), p.max(), 50)
+                ax.plot(pp, f(pp), "-" if w == "vp" else "--", color=col[st], lw=1,
+                        label=f"  fit: exponent {f.exponent:.3f}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("pressure P (Pa)")
+    ax.set_ylabel("wave speed (m/s)")
+    ax.set_title("Wave speeds against pressure (filled: $V_P$, open: $V_S$)")
+    ax.legend(fontsize=7, ncol=2)
+    figs["speeds"] = _save(fig, folder / "speeds_vs_pressure.png")
+
+    for key, xname, xlabel in (("zstar", "moduli_vs_zstar.png", "backbone coordination z*"),
+                               ("phi", "moduli_vs_phi.png", "packing fraction Φ")):
+        fig = _figure(6.0, 4.5)
+        ax = fig.add_subplot()
+        for st in states:
+            rows = [min(s.rows, key=lambda r: r["pressure_target"]) for s in samples if s.state == st]
+            x = [r[key] for r in rows]
+            ax.plot(x, [r["bulk"] / 1e6 for r in rows], "o", color=col[st], label=f"{st}: B")
+            ax.plot(x, [r["shear"] / 1e6 for r in rows], "s", color=col[st], mfc="none", label=f"{st}: G")
+        p0 = min(r["pressure_target"] for s in samples for r in s.rows)
+        ax.set_ylim(bottom=0)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("modulus (MPa)")
+        ax.set_title(f"Bulk B (filled) and shear G (open) moduli at P = {p0:g} Pa")
+        ax.legend(fontsize=7, ncol=2)
+        figs[key] = _save(fig, folder / xname)
+    return figs
+
+
+# ============================================================================== report
+def _fmt_err(v: float, e: float, digits: int = 3) -> str:
+    return f"{v:.{digits}g} ± {e:.2g}" if math.isfinite(e) else f"{v:.{digits}g} (± n/a: no residual degrees of freedom)"
+
+
+def table_rows(samples) -> list[list[str]]:
+    """The report's table at each sample's lowest pressure, as formatted strings."""
+    out = []
+    for s in samples:
+        r = min(s.rows, key=lambda r: r["pressure_target"])
+        out.append([s.state, str(s.seed), str(s.n), f"{r['pressure_target']:g}", f"{r['phi']:.4f}",
+                    f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", f"{r['bulk'] / 1e6:.3f}", f"{r['shear'] / 1e6:.3f}",
+                    f"{r['vp']:.1f}", f"{r['vs']:.1f}", f"{r['n2']:.4f}", f"{r['n4']:.4f}",
+                    f"{r['force_residual']:.1e}"])
+    return out
+
+
+TABLE_HEADERS = ["state", "seed", "N", "P (Pa)", "Φ", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)",
+                 "V_S (m/s)", "⟨n3²⟩", "⟨n3⁴⟩", "force residual"]
+
+
+def _md_table(headers, rows) -> list[str]:
+    return ["| " + " | ".join(headers) + " |", "|" + "|".join("---:" for _ in headers) + "|"] + \
+        ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _versions() -> dict:
+    from . import __version__
+
+    v = {"quasistatic": __version__, "python": platform.python_version(), "numpy": np.__version__}
+    for mod in ("scipy", "h5py", "matplotlib"):
+        try:
+            v[mod] = __import__(mod).__version__
+        except ImportError:  # pragma: no cover
+            v[mod] = "not installed"
+    return v
+
+
+def write_report(folder, out=None, *, quiet: bool = True) -> Path:
+    """Analyse ``folder`` and write the Markdown report (default ``folder/report.md``) with
+    its figures in ``<report stem>_figures/`` and all numbers in ``<report stem>.json``."""
+    folder = Path(folder)
+    out = folder / "report.md" if out is None else Path(out)
+    samples = analyse(folder, quiet=quiet)
+    fit = fits(samples)
+    figdir = out.parent / f"{out.stem}_figures"
+    figs = plot_study(samples, fit, figdir)
+    rel = {k: Path(p).relative_to(out.parent).as_posix() for k, p in figs.items()}
+    p0 = min(r["pressure_target"] for s in samples for r in s.rows)
+    L = [f"# Isotropic-state study: {folder}", "",
+         f"{len(samples)} sample(s) in {folder}; moduli from the tangent stiffness matrix "
+         "(`elastic_tensor` with its defaults: prestress terms on, contacts at the Coulomb limit elastic), "
+         "as `quasistatic moduli` gives them. Units: Pa, MPa, m/s; x0 is the rattler fraction; "
+         "⟨n3²⟩, ⟨n3⁴⟩ are moments of the backbone contact normals along axis 3 (1/3 and 1/5 if isotropic); force residual: max net force on a grain / ⟨F_N⟩.", "",
+         "## Table at the lowest pressure", ""]
+    L += _md_table(TABLE_HEADERS, table_rows(samples))
+    L += ["", "## Wave speeds against pressure", "", f"![V_P and V_S against P]({rel['speeds']})", ""]
+    if fit:
+        L += [f"Fits V = a (P / {P_REF:g} Pa)^b by least squares on ln V against ln P (all seeds of a state); "
+              "standard errors from the covariance of the fit.", ""]
+        rows = []
+        for st, f in fit.items():
+            for w, name in (("vp", "V_P"), ("vs", "V_S")):
+                rows.append([st, name, str(f[w].n), _fmt_err(f[w].exponent, f[w].exponent_err, 4),
+                             _fmt_err(f[w].prefactor, f[w].prefactor_err, 4)])
+        L += _md_table(["state", "speed", "points", "exponent b", f"prefactor a (m/s at {P_REF:g} Pa)"], rows)
+    else:
+        L += ["No fit: every state has a single pressure."]
+    L += ["", "## Moduli against z* and Φ", "", f"![moduli against z*]({rel['zstar']})", "",
+          f"![moduli against Φ]({rel['phi']})", "", "## All pressures", ""]
+    rows = [[s.state, str(s.seed), f"{r['pressure_target']:g}", f"{r['pressure']:.5e}", f"{r['phi']:.4f}",
+             f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", f"{r['bulk'] / 1e6:.4g}", f"{r['shear'] / 1e6:.4g}",
+             f"{r['vp']:.1f}", f"{r['vs']:.1f}", f"{r['n2']:.4f}", f"{r['n4']:.4f}"] for s in samples for r in s.rows]
+    L += _md_table(["state", "seed", "P target (Pa)", "P (Pa)", "Φ", "z*", "x0 (%)", "B (MPa)", "G (MPa)",
+                    "V_P (m/s)", "V_S (m/s)", "⟨n3²⟩", "⟨n3⁴⟩"], rows)
+    L += ["", "## Stability and classification", "",
+          f"Stability (`stability`) at the lowest pressure, for packings of at most {STABILITY_MAX_GRAINS} grains; "
+          f"classification (`classify` against the shipped reference table) at {CLASSIFY_PRESSURE:g} Pa.", ""]
+    rows = []
+    for s in samples:
+        c = s.classification
+        note = "; ".join([*c["flags"], *([s.classification_note] if s.classification_note else [])]) or "-"
+        rows.append([s.state, str(s.seed), s.stability, f"{c['label']} ({c['route']})", f"{c['confidence']:.2f}",
+                     f"{c['p_value']:.3g}", f"{c['pressure']:g}", note])
+    L += _md_table(["state", "seed", "stability", "classified as", "confidence", "p-value", "at P (Pa)", "notes"],
+                   rows)
+    L += ["", "## Provenance", "", "Versions used for this report: " +
+          ", ".join(f"{k} {v}" for k, v in _versions().items()) + ".", ""]
+    rows = []
+    for s in samples:
+        m = s.metadata
+        rows.append([s.path.name, s.library_version or "?", str(m.get("state", "?")), str(m.get("seed", "?")),
+                     str(s.n), str(m.get("mu", "?")), str(m.get("made_by", "?")),
+                     str(m.get("path", [r["pressure_target"] for r in s.rows]))])
+    L += _md_table(["file", "written by quasistatic", "state", "seed", "N", "μ", "first packing made by", "pressures (Pa)"], rows)
+    settings = {json.dumps(s.metadata.get("settings"), sort_keys=True) for s in samples}
+    L += [""]
+    for k, js in enumerate(sorted(settings)):
+        who = [s.path.name for s in samples if json.dumps(s.metadata.get("settings"), sort_keys=True) == js]
+        L += [f"MD settings of {', '.join(who)}:", "", "```json", json.dumps(json.loads(js), indent=1), "```", ""]
+    data = {"samples": [{"file": s.path.name, "state": s.state, "seed": s.seed, "n": s.n, "rows": s.rows,
+                         "stability": s.stability, "classification": s.classification} for s in samples],
+            "fits": {st: {w: vars(f[w]) for w in f} for st, f in fit.items()}, "versions": _versions()}
+    L += [f"All numbers at full precision: `{out.stem}.json`.", ""]
+    from .io import dumps
+
+    with atomic_path(out.parent / f"{out.stem}.json") as tmp:
+        Path(tmp).write_text(dumps(data))
+    with atomic_path(out) as tmp:
+        Path(tmp).write_text("\n".join(L), encoding="utf-8")
+    return out
