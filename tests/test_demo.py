@@ -9,6 +9,7 @@ from quasistatic.io import load
 
 def test_demo_small(tmp_path, capsys):
     assert main(["demo", "--n", "60", "--states", "D", "--out", str(tmp_path), "--quiet"]) == 0
+    assert (tmp_path / "report.md").stat().st_size > 0
     out = capsys.readouterr().out
     row = [line for line in out.splitlines() if line.strip().startswith("D ")][0].split()
     r = elastic_tensor(load(tmp_path / "state_D.h5"))

@@ -3,7 +3,8 @@
 Prepares small isotropic packings of glass beads in the four states A, B, C, D of the
 review by the toolkit's own MD compaction (10 kPa, μ = 0.3), checks their equilibrium
 independently, and prints Φ, z*, x0, B, G, V_P, V_S for each — the review's isotropic-state
-table in miniature.  The packings are saved to ``--out`` for further commands
+table in miniature — then writes a Markdown report with texture, stability, classification
+and figures (``quasistatic report``).  The packings are saved to ``--out`` for further commands
 (`quasistatic moduli|stability|texture|network FILE.h5`).
 """
 
@@ -32,6 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--states", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
     p.add_argument("--out", default="demo-out", help="folder for the packings (default demo-out)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--no-report", dest="report", action="store_false",
+                   help="skip the Markdown report (texture, stability, classification, figures)")
     p.set_defaults(func=run)
 
 
@@ -63,6 +66,12 @@ def run(args) -> int:
           f"seed {args.seed}:\n")
     print(table(rows, ["state", "phi", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)", "V_S (m/s)",
                        "max|F|/<F_N>", "MD CPU (s)"]))
+    if args.report:
+        from ..study import write_report
+
+        print("writing the report (texture, stability, classification, figures) ...", file=sys.stderr)
+        report = write_report(out)
+        print(f"\nreport: {report}")
     print(f"\npackings saved in {out}/; {time.perf_counter() - t_all:.0f} s in all. "
-          f"Next: quasistatic moduli {out}/state_A.h5")
+          f"Next: quasistatic moduli {out}/state_{states[0]}.h5")
     return 0
