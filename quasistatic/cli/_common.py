@@ -26,6 +26,23 @@ def read_any(path, *, fmt: str | None = None, index: int | None = None, **option
     return loaders.read(path, format=fmt, **options)
 
 
+def add_packing_arguments(parser, *, law: bool = True) -> None:
+    """FILE, --index (and --law): how every analysis command names its packing."""
+    parser.add_argument("file", metavar="FILE", help="packing file (quasistatic HDF5 or any format the loaders read)")
+    parser.add_argument("--index", type=int, default=None,
+                        help="state INDEX of the file's series, e.g. a compression path (default: /packing)")
+    if law:
+        add_law_option(parser)
+
+
+def packing_from_args(args) -> Packing:
+    """The packing named by :func:`add_packing_arguments`, with the --law override applied."""
+    packing = read_any(args.file, index=args.index)
+    if getattr(args, "law", None) is not None:
+        packing = packing.with_material(packing.material.with_law(args.law))
+    return packing
+
+
 def add_law_option(parser, help_default: str = "the law stored in the file") -> None:
     parser.add_argument(
         "--law", type=parse_law, default=None, metavar="LAW",

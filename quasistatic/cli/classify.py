@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import print_json, read_any, table
+from ._common import add_packing_arguments, packing_from_args, print_json, table
 
 
 def add_parser(sub) -> None:
@@ -13,8 +13,7 @@ def add_parser(sub) -> None:
                     "with z* inferred from the moduli. Reference: the table shipped with quasistatic "
                     "(docs/classify.md).",
     )
-    p.add_argument("file", help="packing file (quasistatic HDF5 or any format the loaders read)")
-    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
+    add_packing_arguments(p, law=False)
     p.add_argument("--route", choices=("phi-z", "speeds", "both"), default="both",
                    help="phi-z: from (phi, z*); speeds: from (phi, V_P, V_S) only; both (default)")
     p.add_argument("--table", metavar="JSON", default=None,
@@ -33,7 +32,7 @@ def run(args) -> int:
     from ..classify import ReferenceTable, classify
     from ..elasticity import elastic_tensor
 
-    packing = read_any(args.file, index=args.index)
+    packing = packing_from_args(args)
     ref = ReferenceTable.load(args.table)
     result = elastic_tensor(packing)
     c = classify(result, table=ref, route=args.route, young=getattr(packing.material.law, "E", None),

@@ -7,7 +7,7 @@ import numpy as np
 from ..elasticity import elastic_tensor
 from ..equilibrium import equilibrium_report
 from ..errors import EquilibriumError
-from ._common import add_law_option, print_json, read_any
+from ._common import add_packing_arguments, packing_from_args, print_json
 
 #: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
 REFUSE_RESIDUAL = 1e-2
@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("moduli", help="elastic moduli and wave speeds from the stiffness matrix",
                        description="Tangent elastic tensor (6x6 Voigt, Pa), isotropic B and G, Voigt/Reuss/Hill "
                                    "averages, wave speeds, coordination.")
-    p.add_argument("file", metavar="FILE", help="packing: a quasistatic HDF5 file or any format the loaders read")
+    add_packing_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-prestress", dest="prestress", action="store_false",
                    help="drop the geometric terms of the carried forces")
@@ -27,17 +27,13 @@ def add_parser(sub) -> None:
                    help="auto: CHOLMOD when installed (block-Jacobi CG above 30000 unknowns); cholmod, splu (SciPy SuperLU) or cg")
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
-    p.add_argument("--index", type=int, default=None, help="state of a series (e.g. a compression path), default /packing")
     p.add_argument("--allow-unbalanced", action="store_true",
                    help=f"compute even if the max net force exceeds {REFUSE_RESIDUAL:g} <F_N>")
-    add_law_option(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    pk = read_any(args.file, index=args.index)
-    if args.law is not None:
-        pk = pk.with_material(pk.material.with_law(args.law))
+    pk = packing_from_args(args)
     eq = equilibrium_report(pk)
     if eq.force_residual > REFUSE_RESIDUAL and not args.allow_unbalanced:
         raise EquilibriumError(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import add_law_option, print_json, read_any, table
+from ._common import add_packing_arguments, packing_from_args, print_json, table
 
 
 def add_parser(sub) -> None:
@@ -12,9 +12,7 @@ def add_parser(sub) -> None:
                     "rattler fraction x0, backbone components, contacts per grain, P(F/<F>), strong and "
                     "weak sub-networks.",
     )
-    p.add_argument("file", help="packing file (quasistatic HDF5 or any format the loaders read)")
-    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
-    add_law_option(p)
+    add_packing_arguments(p)
     p.add_argument("--force-bins", type=int, default=20, metavar="N", help="bins of F/<F> (default 20)")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
     p.add_argument("--graphml", metavar="OUT.graphml", help="write the contact graph as GraphML")
@@ -29,9 +27,7 @@ def run(args) -> int:
     from ..laws import is_frictionless
     from ..network import contact_graph, network_summary, write_graphml
 
-    packing = read_any(args.file, index=args.index)
-    if args.law is not None:
-        packing = packing.with_material(packing.material.with_law(args.law))
+    packing = packing_from_args(args)
     contacts = find_contacts(packing)
     graph = contact_graph(packing, contacts, frictionless=is_frictionless(packing.material.law))
     summary = network_summary(packing, contacts, force_bins=args.force_bins, graph=graph)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_law_option, print_json, read_any, table
+from ._common import add_packing_arguments, packing_from_args, print_json, table
 
 
 def add_parser(sub) -> None:
@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
                     "two-contact spins, rolling, floppy with their grains); lowest eigenvalues; "
                     "hyperstaticity and, without friction, the isostaticity check.",
     )
-    p.add_argument("file", metavar="FILE", help="packing file (quasistatic HDF5 or any format the loaders read)")
+    add_packing_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-prestress", dest="prestress", action="store_false",
                    help="drop the geometric terms of the carried forces")
@@ -28,8 +28,6 @@ def add_parser(sub) -> None:
                    help="inertia (LDLᵀ), shift-invert eigenvalues, or both (auto: both up to 60000 unknowns)")
     p.add_argument("--save-modes", metavar="OUT.npz", default=None,
                    help="write the reported modes (displacements, rotations, eigenvalues, geometry) to OUT.npz")
-    p.add_argument("--index", type=int, default=None, help="state of a series (default /packing)")
-    add_law_option(p)
     p.set_defaults(func=run)
 
 
@@ -39,9 +37,7 @@ def run(args) -> int:
 
     if args.modes < 0:
         raise InputError(f"--modes must be non-negative, got {args.modes}")
-    pk = read_any(args.file, index=args.index)
-    if args.law is not None:
-        pk = pk.with_material(pk.material.with_law(args.law))
+    pk = packing_from_args(args)
     res = stability(pk, prestress=args.prestress, sliding=args.sliding, n_modes=args.modes, method=args.method)
     if args.save_modes:
         save_modes(res, pk, args.save_modes)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import add_law_option, print_json, read_any, table
+from ._common import add_packing_arguments, packing_from_args, print_json, table
 
 
 def add_parser(sub) -> None:
@@ -14,9 +14,7 @@ def add_parser(sub) -> None:
                     "to the coordination number, <n^2>, <n^4>, Legendre reconstruction, fabric tensors and "
                     "their deviatoric invariants, real spherical-harmonic coefficients up to degree 4.",
     )
-    p.add_argument("file", help="packing file (quasistatic HDF5 or any format the loaders read)")
-    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
-    add_law_option(p)
+    add_packing_arguments(p)
     p.add_argument("--axis", type=int, default=3, metavar="A", help="axis 1, 2 or 3 (default 3, compression axis)")
     p.add_argument("--bins", type=int, default=10, metavar="N", help="bins of |cos θ| on [0, 1] (default 10)")
     p.add_argument("--all-contacts", action="store_true",
@@ -29,9 +27,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from ..texture import texture
 
-    packing = read_any(args.file, index=args.index)
-    if args.law is not None:
-        packing = packing.with_material(packing.material.with_law(args.law))
+    packing = packing_from_args(args)
     tex = texture(packing, axis=args.axis, bins=args.bins, which="all" if args.all_contacts else "backbone")
     if args.plot:
         from ..plots import plot_texture
