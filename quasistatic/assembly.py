@@ -138,6 +138,24 @@ def _expansion(p: int) -> np.ndarray:
     return e
 
 
+def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: int) -> sp.csr_matrix:
+    """Sum the per-contact (2p, 2p) matrices into the global (n p, n p) CSR matrix."""
+    if len(i) == 0:
+        return sp.csr_matrix((n * p, n * p))
+    blocks = kloc.reshape(-1, 2, p, 2, p).transpose(0, 1, 3, 2, 4).reshape(-1, p, p)  # ii, ij, ji, jj
+    g = np.stack([i, j], 1)
+    brow = np.repeat(g, 2, axis=1).ravel()
+    bcol = np.tile(g, (1, 2)).ravel()
+    key = brow.astype(np.int64) * n + bcol
+    order = np.argsort(key, kind="stable")
+    key, blocks = key[order], blocks[order]
+    uniq, start = np.unique(key, return_index=True)
+    summed = np.add.reduceat(blocks, start, axis=0)
+    indptr = np.searchsorted(uniq // n, np.arange(n + 1)).astype(np.int32)
+    kb = sp.bsr_matrix((summed, (uniq % n).astype(np.int32), indptr), shape=(n * p, n * p))
+    return kb.tocsr()
+
+
 @dataclass(frozen=True, eq=False)
 class StiffnessSystem:
     """Linearised statics of a packing (see module docstring for conventions).
@@ -202,14 +220,12 @@ def assemble(
     e = _expansion(p)
     n, nc, volume = packing.n, len(contacts), packing.box.volume
 
-    # K = −Σ Eᵀ J E, scattered into particle-major DOFs
+    # K = −Σ Eᵀ J E, scattered into particle-major DOFs as p×p blocks (ii, ij, ji, jj) of a
+    # block-sparse matrix: 4 int32 block indices per contact instead of (2p)² int64 pairs
     kloc = -(e.T @ jac @ e)  # (nc, 2p, 2p)
     local = np.arange(2 * p)
     dof = np.where(local < p, contacts.i[:, None] * p + local, contacts.j[:, None] * p + local - p)  # (nc, 2p)
-    rows = np.broadcast_to(dof[:, :, None], kloc.shape).ravel()
-    cols = np.broadcast_to(dof[:, None, :], kloc.shape).ravel()
-    k = sp.coo_matrix((kloc.ravel(), (rows, cols)), shape=(n * p, n * p)).tocsr()
-    k.sum_duplicates()
+    k = _block_scatter(kloc, contacts.i, contacts.j, n, p)
 
     # strain coupling Ξ = −Σ Eᵀ J S, S = [L; 0; 0]
     lop = strain_operator(contacts.branch)  # (nc, 3, 6)
