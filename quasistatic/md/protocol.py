@@ -70,6 +70,10 @@ class Settings:
     tau_frictional: the same with friction — a slower approach to the target pressure
     gives denser frictional states (docs/md.md, validation), a frictionless assembly
     hardly depends on it;
+    far_pressure: while P < far_pressure × P* a compaction runs at its rate cap (the
+    modulus-based gain is meant for a connected network near its target: in a gas or a
+    forming network the affine modulus of transient collisions throttled the rate by one
+    to two orders of magnitude, more so in larger cells);
     mix_time: duration of the constant-volume mixing of state C, in units of the
     time a grain at the mixing speed needs to cross the dilation gap;
     check_every: steps between static checks; max_inertial_times: cap of a phase.
@@ -88,6 +92,7 @@ class Settings:
     tau_frictional: float = 1.0
     fire_dt_max: float = 2.0
     mix_time: float = 20.0
+    far_pressure: float = 0.5
     check_every: int = 200
     max_inertial_times: float = 3000.0
     criteria: Criteria = field(default_factory=Criteria)
@@ -306,9 +311,14 @@ def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | Non
     max_steps = int(s.max_inertial_times * ti / eng.dt)
 
     def stop(c: Check, done: int) -> bool:
-        # switch the rate cap when the assembly gets dense (idempotent, so safe on resume)
+        # switch the rate cap when the assembly gets dense; far from the target pressure,
+        # compress at the cap (no modulus-based gain, no sound-crossing floor).  Both depend
+        # on the current state only, so a resumed run continues bit for bit.
         if c.phi >= s.phi_dense:
             eng.par[K.P_RATECAP] = s.inertia / ti
+        far = c.pressure < s.far_pressure * pressure
+        eng.par[K.P_TAU] = 1e-9 * ti if far else _tau(s, law) * ti
+        eng.par[K.P_TAUC] = 0.0 if far else 2.0
         # time step follows the overlaps
         eng.set_dt(_dt(eng, s, pressure))
         return abs(c.pressure / pressure - 1.0) < 0.02 and c.kinetic < 1e-2
