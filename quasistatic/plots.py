@@ -1,4 +1,5 @@
-"""Pictures: texture histogram with its Legendre curve, force distribution, packing slice.
+"""Pictures: texture histogram with its Legendre curve, force distribution, packing slice,
+triaxial curves, contact orientations along a path, moduli along a path, tangent check.
 
 The only module that imports matplotlib, lazily inside the functions and without pyplot
 (a :class:`matplotlib.figure.Figure` on the Agg canvas), so ``import quasistatic`` stays fast
@@ -15,7 +16,8 @@ import numpy as np
 from .errors import InputError
 from .io import atomic_path
 
-__all__ = ["plot_texture", "plot_force_distribution", "plot_slice"]
+__all__ = ["plot_texture", "plot_force_distribution", "plot_slice", "plot_triaxial", "plot_orientation_path",
+           "plot_path_moduli", "plot_tangent_check"]
 
 _FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 
@@ -200,4 +202,184 @@ def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float |
     ax.set_ylabel(f"{names[c]} / d")
     ax.set_title(title or (f"Slab |{names[a]} − {z0 / dmean:.2f} d| ≤ {0.5 * t / dmean:.2f} d: "
                            f"{idx.size} grains, {int(both.sum())} contacts"), fontsize=10)
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- triaxial test
+def _loading(record) -> dict:
+    """Loading rows (kind == 1) of a triaxial record; all rows if it has no ``kind``."""
+    rec = {k: np.asarray(v) for k, v in dict(record).items()}
+    if "kind" not in rec:
+        return rec
+    sel = rec["kind"] == 1
+    return {k: v[sel] for k, v in rec.items() if v.shape == sel.shape}
+
+
+def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_phi: float | None = None,
+                  title: str | None = None) -> Path:
+    """The triaxial test against ε_a: q/P, ε_v, Φ, z*, ⟨n3²⟩, ⟨n3⁴⟩ (review Figs 6b, 12b).
+
+    ``curves``: list of (label, record) with record a triaxial record (dict of 1-D arrays
+    with eps_a, q_p, eps_v, phi, zstar, n3_2, n3_4; only the loading rows are drawn).
+    Curves whose label starts with the same letter share a colour family.  ``critical_q_p``,
+    ``critical_phi``: reference critical-state values drawn as dashed lines; the isotropic
+    values 1/3 and 1/5 of the moments are dotted.
+    """
+    curves = list(curves)
+    if not curves:
+        raise InputError("plot_triaxial: no curves to draw")
+    panels = [("q_p", "q / P"), ("eps_v", r"$\epsilon_v$ (contraction > 0)"), ("phi", r"solid fraction $\Phi$"),
+              ("zstar", "z*"), ("n3_2", r"$\langle n_3^2\rangle$"), ("n3_4", r"$\langle n_3^4\rangle$")]
+    fig = _figure(11.0, 6.6)
+    axes = fig.subplots(2, 3, sharex=True)
+    colors = _label_colors([c[0] for c in curves])
+    for (label, rec), col in zip(curves, colors):
+        r = _loading(rec)
+        if "eps_a" not in r or r["eps_a"].size == 0:
+            raise InputError(f"plot_triaxial: curve {label!r} has no loading rows (eps_a)")
+        for ax, (key, _) in zip(axes.flat, panels):
+            ax.plot(r["eps_a"], r[key], color=col, lw=0.9, label=label)
+    for ax, (key, name) in zip(axes.flat, panels):
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    if critical_q_p is not None:
+        axes[0, 0].axhline(critical_q_p, color="k", ls="--", lw=1, label=f"critical q/P = {critical_q_p:.3g}")
+    if critical_phi is not None:
+        axes[0, 2].axhline(critical_phi, color="k", ls="--", lw=1, label=rf"critical $\Phi$ = {critical_phi:.3g}")
+    axes[1, 1].axhline(1.0 / 3.0, color="0.5", ls=":", lw=1, label="isotropic 1/3")
+    axes[1, 2].axhline(0.2, color="0.5", ls=":", lw=1, label="isotropic 1/5")
+    for ax in axes[1]:
+        ax.set_xlabel(r"axial strain $\epsilon_a$")
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    for ax in (axes[0, 2], axes[1, 1], axes[1, 2]):
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title or "Triaxial compression (lateral stress P held)")
+    return _save(fig, path)
+
+
+def _label_colors(labels):
+    """A colour per label; labels with the same first letter (A1, A2 …) share a family."""
+    from matplotlib import colormaps
+
+    families = {}
+    for lab in labels:
+        families.setdefault(str(lab)[:1], []).append(lab)
+    maps = ["Reds", "Blues", "Greens", "Purples", "Oranges", "Greys"]
+    out = {}
+    for k, (fam, labs) in enumerate(families.items()):
+        cmap = colormaps[maps[k % len(maps)]]
+        for m, lab in enumerate(labs):
+            out[lab] = cmap(0.85 - 0.45 * m / max(len(labs) - 1, 1))
+    return [out[lab] for lab in labels]
+
+
+def plot_orientation_path(textures, labels, path, *, legendre: int | None = -1, title: str | None = None) -> Path:
+    """P(cos θ) at several stages of a test (review Fig. 12a): the histograms of |cos θ| (each
+    summing to its z*) as step curves, and the Legendre reconstruction from ⟨n3²⟩, ⟨n3⁴⟩ of
+    the texture ``legendre`` (index; None: none) as a smooth curve.
+
+    ``textures``: :class:`quasistatic.texture.Texture` objects on the same bins; ``labels``
+    one per texture (e.g. "ε_a = 0.06").
+    """
+    textures = list(textures)
+    labels = list(labels)
+    if not textures or len(textures) != len(labels):
+        raise InputError("plot_orientation_path: give one label per texture (at least one)")
+    edges = np.asarray(textures[0].bin_edges)
+    if any(np.asarray(t.bin_edges).shape != edges.shape or not np.allclose(t.bin_edges, edges) for t in textures):
+        raise InputError("plot_orientation_path: the textures must share their bins")
+    fig = _figure()
+    ax = fig.add_subplot()
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    dx = float(np.diff(edges).mean())
+    for k, (tex, lab) in enumerate(zip(textures, labels)):
+        col = cmap(k / max(len(textures) - 1, 1))
+        h = np.asarray(tex.histogram)
+        ax.stairs(h, edges, color=col, lw=1.6, label=f"{lab}: z* = {tex.coordination:.3f}, "
+                  rf"$\langle n_3^2\rangle$ = {tex.n2:.3f}")
+    if legendre is not None:
+        tex = textures[legendre]
+        x = np.linspace(0.0, 1.0, 401)
+        ax.plot(x, tex.coordination * 2.0 * tex.legendre(x) * dx, color="#d62728", lw=2,
+                label=f"Legendre from <n3^2>, <n3^4> ({labels[legendre]})")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel(r"$|\cos\theta|$ (θ: angle between contact normal and axis 3)")
+    ax.set_ylabel(f"contacts per grain in bin (Δx = {dx:.3g}), sum = z*")
+    top = max(float(np.max(t.histogram)) for t in textures)
+    ax.set_ylim(0, 1.9 * top)  # room for the legend above the bars
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
+    ax.set_title(title or "Contact orientations along the triaxial test")
+    return _save(fig, path)
+
+
+def plot_path_moduli(moduli: dict, path, *, title: str | None = None) -> Path:
+    """Voigt components of the tangent tensor against ε_a (review Fig. 11b).
+
+    ``moduli``: dict with "eps_a" and "C11" … "C66" (Pa, arrays of equal length, NaN where
+    missing), e.g. :func:`quasistatic.md.triaxial.path_moduli`.  C11, C22, C33 solid; C12,
+    C13, C23 dashed; C44, C55, C66 dotted; MPa.
+    """
+    try:
+        eps = np.asarray(moduli["eps_a"], dtype=float)
+    except KeyError:
+        raise InputError("plot_path_moduli: moduli needs 'eps_a' and the components C11 ... C66") from None
+    groups = (("C11", "C22", "C33", "-"), ("C12", "C13", "C23", "--"), ("C44", "C55", "C66", ":"))
+    colors = ("#1f77b4", "#2ca02c", "#d62728")
+    fig = _figure(6.4, 4.8)
+    ax = fig.add_subplot()
+    for *names, ls in groups:
+        for name, col in zip(names, colors):
+            if name not in moduli:
+                raise InputError(f"plot_path_moduli: component {name} missing")
+            ax.plot(eps, np.asarray(moduli[name], dtype=float) / 1e6, ls=ls, color=col, marker="o", ms=3, label=name)
+    ax.set_xlabel(r"axial strain $\epsilon_a$ of the equilibrated state")
+    ax.set_ylabel("modulus (MPa)")
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=3, fontsize=8, title="solid: normal, dashed: normal coupling, dotted: shear", title_fontsize=7)
+    ax.set_title(title or "Tangent moduli along the triaxial test (Voigt notation)")
+    return _save(fig, path)
+
+
+def plot_tangent_check(result, path, *, title: str | None = None) -> Path:
+    """The tangent check (review Fig. 9 insets): Δq and ε_v against the axial strain δ
+    (log-log, loading and unloading) with the static prediction as lines of slope
+    dq/dε_a and dε_v/dε_a, and the relative error of each measured slope against δ.
+
+    ``result``: a :class:`quasistatic.md.triaxial.TangentCheck` or its ``to_dict()``.
+    """
+    d = result.to_dict() if hasattr(result, "to_dict") else dict(result)
+    try:
+        amp = np.asarray(d["amplitudes"], dtype=float)
+        strain = np.asarray(d["strain"], dtype=float)
+        dq_pred, dev_pred = d["predicted"]
+        p_ref = float(np.mean(d["reference"]["lateral_targets"]))
+    except KeyError as exc:
+        raise InputError(f"plot_tangent_check: result lacks {exc.args[0]!r}") from None
+    fig = _figure(12.0, 4.0)
+    a1, a2, a3 = fig.subplots(1, 3)
+    x = np.geomspace(strain.min() / 2, strain.max() * 2, 50)
+    for ax, key, pred, name in ((a1, "dq", dq_pred, r"$\Delta q / P$"), (a2, "dev", dev_pred, r"$\epsilon_v$")):
+        scale = p_ref if key == "dq" else 1.0
+        load = np.asarray(d[f"{key}_load"]) * strain / scale
+        unload = np.asarray(d[f"{key}_unload"]) * strain / scale
+        what = "(dq/dε_a)/P" if key == "dq" else "dε_v/dε_a"
+        ax.loglog(x, pred * x / scale, color="k", lw=1, label=f"static: {what} = {pred / scale:.4g}")
+        ax.loglog(strain, np.abs(load), "o", color="#d62728", label="MD loading: 0 → +δ")
+        ax.loglog(strain, np.abs(unload), "s", mfc="none", color="#1f77b4", label="MD unloading: +δ → 0 (|change|)")
+        ax.set_xlabel(r"axial strain amplitude $\delta$")
+        ax.set_ylabel(name + " change over the increment")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3, which="both")
+    for key, mk, lab in (("err_dq_load", "o-", "dq/dε load"), ("err_dq_unload", "s--", "dq/dε unload"),
+                         ("err_dev_load", "^-", "dε_v/dε load"), ("err_dev_unload", "v--", "dε_v/dε unload")):
+        a3.loglog(amp, np.maximum(np.abs(np.asarray(d[key])), 1e-6), mk, ms=5, label=lab)
+    a3.axhline(0.02, color="k", ls=":", lw=1, label="2 %")
+    a3.set_xlabel(r"amplitude $\delta$")
+    a3.set_ylabel("|slope / static − 1|")
+    a3.legend(fontsize=7)
+    a3.grid(alpha=0.3, which="both")
+    fig.suptitle(title or "Small-strain triaxial slopes by MD against the stiffness-matrix tangent")
     return _save(fig, path)

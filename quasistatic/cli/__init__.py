@@ -16,8 +16,8 @@ from ..errors import QuasistaticError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = (
-    "demo", "lattice", "prepare", "compress", "moduli", "stability", "network", "texture", "classify",
-    "study", "report", "convert", "info",
+    "demo", "lattice", "prepare", "compress", "triaxial", "check_tangent", "moduli", "stability", "network",
+    "texture", "classify", "study", "report", "convert", "info",
 )
 
 

@@ -4,11 +4,15 @@ Importing this package imports numba (the kernels live in ``_kernels``).
 
 Public API: :func:`prepare_state` (recipes A–D), :func:`compress_isotropic`,
 :class:`Engine` (the low-level state), :func:`random_gas`, :class:`Settings`,
-:class:`Criteria`.
+:class:`Criteria`; the triaxial test (docs/triaxial.md): :func:`triaxial_compression`,
+:func:`path_moduli`, :func:`tangent_check`, :func:`triaxial_summary`.
 """
 
 from .engine import Check, Engine
 from .protocol import Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas
+from .triaxial import (TangentCheck, TriaxialResult, path_moduli, tangent_check, triaxial_compression,
+                       triaxial_summary)
 
-__all__ = ["Check", "Criteria", "Engine", "Progress", "Settings", "compact", "compress_isotropic", "equilibrate",
-           "prepare_state", "random_gas"]
+__all__ = ["Check", "Criteria", "Engine", "Progress", "Settings", "TangentCheck", "TriaxialResult", "compact",
+           "compress_isotropic", "equilibrate", "path_moduli", "prepare_state", "random_gas", "tangent_check",
+           "triaxial_compression", "triaxial_summary"]

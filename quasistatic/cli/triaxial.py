@@ -1,0 +1,130 @@
+"""``quasistatic triaxial``: triaxial compression by MD, with equilibrated states along the path."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from ..errors import ConvergenceError, InputError
+
+
+def strain_list(text: str, option: str) -> list[float]:
+    """Comma-separated positive strains (option named in the error)."""
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{option} {text!r}: expected comma-separated numbers") from None
+    if not values or any(not (v > 0 and math.isfinite(v)) for v in values):
+        raise InputError(f"{option} {text!r}: values must be positive")
+    return values
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "triaxial", help="triaxial compression by MD: q/P, eps_v, Phi, z*, texture against eps_a; states and moduli",
+        description="Triaxial compression of the packing of FILE (its law, friction and springs kept): lateral "
+                    "stresses sigma1 = sigma2 = P held, axial strain (axis 3) imposed at a constant rate up to "
+                    "--to.  Every check records eps_a, q/P, eps_v, Phi, z, z*, <n3^2>, <n3^4> (/log of the "
+                    "output); at each --save-at strain (and at 0 and --to) an equilibrated state is saved in the "
+                    "series, with its tangent moduli (/results/moduli).  A checkpoint next to the output lets a "
+                    "killed run resume.",
+    )
+    p.add_argument("file", metavar="FILE",
+                   help="input packing (an equilibrated state, e.g. from `quasistatic prepare`)")
+    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
+    p.add_argument("--pressure", type=float, required=True, help="confining pressure P, Pa")
+    p.add_argument("--strain-rate", type=float, default=None, help="axial strain rate, 1/s")
+    p.add_argument("--inertia-number", type=float, default=None,
+                   help="axial rate as an inertia number I = rate * sqrt(m/(P d)) (e.g. 1e-3)")
+    p.add_argument("--to", type=float, required=True, help="final axial strain (shortening positive), e.g. 0.3")
+    p.add_argument("--save-at", default=None, metavar="LIST",
+                   help="comma-separated axial strains at which to save equilibrated states, e.g. 0.01,0.05,0.1")
+    p.add_argument("--hold", choices=("stress", "strain"), default="stress",
+                   help="equilibration of saved states: at constant stress (default; falls back to fixed strain if "
+                        "the creep does not stop) or at fixed axial strain")
+    p.add_argument("--zeta", type=float, default=0.98, help="normal damping during the test (default 0.98)")
+    p.add_argument("--no-moduli", dest="moduli", action="store_false",
+                   help="do not compute the tangent tensors of the saved states")
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
+    p.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    p.set_defaults(func=run)
+
+
+def check_rate_options(args) -> None:
+    """Exactly one positive rate option; --to in (0, 1)."""
+    if args.strain_rate is not None and args.inertia_number is not None:
+        raise InputError("give only one of --strain-rate and --inertia-number")
+    if args.strain_rate is None and args.inertia_number is None:
+        raise InputError("give the axial rate: --strain-rate (1/s) or --inertia-number")
+    for name, v in (("--strain-rate", args.strain_rate), ("--inertia-number", args.inertia_number)):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise InputError(f"{name} must be positive, got {v}")
+    if not (0 < args.to < 1):
+        raise InputError(f"--to must lie in (0, 1), got {args.to}")
+    if not (args.pressure > 0 and math.isfinite(args.pressure)):
+        raise InputError(f"--pressure must be positive, got {args.pressure}")
+
+
+def run(args) -> int:
+    import time
+
+    from .. import io
+    from ..md.triaxial import path_moduli, triaxial_compression
+    from ._common import read_any, table
+
+    check_rate_options(args)
+    save_at = strain_list(args.save_at, "--save-at") if args.save_at else []
+    pack = read_any(args.file, index=args.index)
+    if pack.contact_forces is None:
+        print(f"{args.file}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
+    out = Path(args.output)
+    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
+    if ckpt.exists() and not args.quiet:
+        print(f"resuming from checkpoint {ckpt}", file=sys.stderr)
+    t0 = time.process_time()
+    try:
+        res = triaxial_compression(pack, args.pressure, to=args.to, strain_rate=args.strain_rate,
+                                   inertia_number=args.inertia_number, save_at=save_at, zeta=args.zeta,
+                                   hold=args.hold, progress=not args.quiet, checkpoint=ckpt,
+                                   checkpoint_interval=args.checkpoint_interval)
+    except ConvergenceError as err:
+        best = getattr(err, "packing", None)
+        if best is not None:
+            bad = out.with_name(out.stem + ".unconverged.h5")
+            io.save(bad, best, log=getattr(err, "log", None), results={"convergence_error": {"message": str(err)}})
+            raise ConvergenceError(f"{err} -> best state saved to {bad}") from None
+        raise
+    md_cpu = time.process_time() - t0
+    results = {"triaxial": {**res.info, "summary": res.summary, "strains": res.strains}}
+    if args.moduli:
+        if not args.quiet:
+            print(f"tangent tensors of {len(res.states)} states ...", file=sys.stderr)
+        results["moduli"] = path_moduli(res.states, res.strains)
+    io.save(out, res.states[-1], series=res.states, labels=res.labels, log=res.record, results=results)
+    ckpt.unlink(missing_ok=True)
+    rows = []
+    for k, st in enumerate(res.states):
+        m = st.metadata
+        row = [f"{m['eps_a']:.5f}", f"{m['q_p']:+.4f}", f"{m.get('eps_v', 0.0):+.5f}", f"{m['phi']:.5f}",
+               f"{m['zstar']:.3f}", m["hold"]]
+        if args.moduli:
+            mod = results["moduli"]
+            row += [f"{mod['C33'][k] / 1e6:.1f}", f"{mod['C11'][k] / 1e6:.1f}", f"{mod['C44'][k] / 1e6:.1f}"]
+        rows.append(row)
+    head = ["eps_a", "q/P", "eps_v", "phi", "z*", "hold"] + (["C33 MPa", "C11 MPa", "C44 MPa"] if args.moduli else [])
+    print(table(rows, head))
+    sm = res.summary
+    lat = sm.get("lateral", {})
+    print(f"peak q/P = {sm.get('q_peak_p', float('nan')):.4f} at eps_a = {sm.get('eps_peak', float('nan')):.4f} "
+          f"(phi = {sm.get('phi_peak_deg', float('nan')):.2f} deg, moving average over {sm.get('smooth', 0):g}); "
+          f"lateral stress: mean {lat.get('mean', float('nan')):+.1e}, r.m.s. {lat.get('rms', float('nan')):.1e} of P")
+    if "critical" in sm:
+        c = sm["critical"]
+        print(f"last {c['window'][1] - c['window'][0]:.3g} of eps_a: q/P = {c['q_p']:.4f} +- {c['q_p_std']:.4f} "
+              f"(phi = {c['phi_deg']:.2f} deg), Phi = {c['solid_fraction']:.4f}, z* = {c['zstar']:.3f}, "
+              f"dilatancy -deps_v/deps_a = {c['dilatancy']:+.3f}")
+    print(f"{res.info['steps']} steps, {md_cpu:.1f} CPU s -> {out}")
+    return 0

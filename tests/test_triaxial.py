@@ -1,0 +1,355 @@
+"""Triaxial compression by MD: the static prediction under the triaxial boundary conditions,
+the boundary conditions of the MD test, saved states, resume, moduli along the path, CLI,
+pictures.  The validation at N = 4000 (peak, dilatancy, critical state) is marked slow."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import quasistatic as q
+from quasistatic import io
+from quasistatic.cli import main
+from quasistatic.elasticity import elastic_tensor, triaxial_response
+from quasistatic.equilibrium import equilibrium_report
+from quasistatic.lattices import lattice, lattice_constant
+from quasistatic.md import Progress, prepare_state
+from quasistatic.md.triaxial import FIELDS, LOADING, friction_angle, path_moduli, triaxial_compression, triaxial_summary
+
+D = 1e-3
+P = 1e5
+N = 150  # small enough for seconds: κ = (E/P)^(2/3) ≈ 8000, τ_i/dt ≈ 1100 steps
+I_RATE = 1e-3
+
+
+# ------------------------------------------------------------------ static prediction
+def test_fcc_triaxial_prediction_is_the_closed_form():
+    """FCC (cubic) without prestress: C11 = 2(K_N + K_T)/a, C12 = (K_N − K_T)/a (docs/theory.md §6),
+    so under the triaxial conditions dq/dε_a = E = (C11 − C12)(C11 + 2 C12)/(C11 + C12) and
+    dε_v/dε_a = 1 − 2ν, ν = C12/(C11 + C12) (docs/triaxial.md).  C is exactly affine for a
+    Bravais lattice, so the comparison is to rounding: 1e-12."""
+    law = q.HertzMindlin(70e9, 0.3, 0.3)
+    h = 1e-4 * D
+    a_star = math.sqrt(D / 4 * h)
+    kn, kt = 2 * law.e_star * a_star, 8 * law.g_star * a_star
+    a = lattice_constant("fcc", D, 1e-4)
+    c11, c12 = 2 * (kn + kt) / a, (kn - kt) / a
+    young = (c11 - c12) * (c11 + 2 * c12) / (c11 + c12)
+    nu = c12 / (c11 + c12)
+    assert nu == pytest.approx((kn - kt) / (3 * kn + kt), rel=1e-14)
+    r = elastic_tensor(lattice("fcc", 3, D, 1e-4), prestress=False)
+    for axis in (0, 1, 2):
+        dq, dev = triaxial_response(r.voigt, axis)
+        assert dq == pytest.approx(young, rel=1e-12)
+        assert dev == pytest.approx(1 - 2 * nu, rel=1e-12)
+
+
+def test_triaxial_prediction_solves_the_normal_block():
+    """Any C (anisotropic, without major symmetry, with normal–shear coupling): shear strains
+    are zero by the boundary conditions, so only the normal block C_n enters; with
+    S = C_n⁻¹, dq/dε_a = 1/S33 and dε_v/dε_a = (S13 + S23 + S33)/S33.  Linear algebra only:
+    agreement to rounding (1e-12)."""
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(6, 6))
+    c = m @ m.T + 6 * np.eye(6) + 0.05 * rng.normal(size=(6, 6))  # non-symmetric, well conditioned
+    for axis in (0, 1, 2):
+        s = np.linalg.inv(c[:3, :3])
+        dq, dev = triaxial_response(c, axis)
+        assert dq == pytest.approx(1 / s[axis, axis], rel=1e-12)
+        assert dev == pytest.approx(s[:, axis].sum() / s[axis, axis], rel=1e-12)
+    c2 = c.copy()
+    c2[:3, 3:] += 1.0  # normal–shear coupling does not enter (shear strain held at zero)
+    assert triaxial_response(c2) == pytest.approx(triaxial_response(c), rel=1e-14)
+
+
+def test_friction_angle_and_summary_on_a_known_curve():
+    """q/P = 2 sin φ/(1 − sin φ); the summary finds the peak and the plateau of a synthetic curve."""
+    assert friction_angle(2 * math.sin(math.radians(20)) / (1 - math.sin(math.radians(20)))) == pytest.approx(20)
+    ea = np.linspace(0, 0.4, 2001)
+    qp = 1.04 + 0.4 * np.exp(-((ea - 0.05) / 0.02) ** 2)  # peak 1.44 at 0.05, plateau 1.04
+    rec = {"kind": np.full(ea.size, LOADING), "step": np.arange(ea.size), "eps_a": ea, "q_p": qp,
+           "eps_v": -0.5 * ea, "phi": np.full(ea.size, 0.6), "zstar": np.full(ea.size, 4.2),
+           "n3_2": np.full(ea.size, 0.36), "n3_4": np.full(ea.size, 0.22), "s1_p": np.ones(ea.size),
+           "s2_p": np.ones(ea.size)}
+    sm = triaxial_summary(rec)
+    assert sm["eps_peak"] == pytest.approx(0.05, abs=1e-3)
+    # moving average over ±h = ±0.005 of exp(−x²/w²): 1 − r²/3 + r⁴/10 − O(r⁶/42), r = h/w; the
+    # discrete window of 51 samples changes the mean of x² by O(1/51²): tolerance 2e-4
+    r = 0.005 / 0.02
+    assert sm["q_peak_p"] == pytest.approx(1.04 + 0.4 * (1 - r**2 / 3 + r**4 / 10), abs=2e-4)
+    assert sm["critical"]["q_p"] == pytest.approx(1.04, abs=1e-9)
+    assert sm["critical"]["phi_deg"] == pytest.approx(20.0, abs=0.01)
+    assert sm["critical"]["dilatancy"] == pytest.approx(0.5, rel=1e-9)
+    assert sm["lateral"]["rms"] == 0
+
+
+# ------------------------------------------------------------------ MD test on a small sample
+@pytest.fixture(scope="module")
+def sample():
+    return prepare_state("D", n=N, pressure=P, seed=3, progress=False)
+
+
+@pytest.fixture(scope="module")
+def test_run(sample):
+    return triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, save_at=[0.01], progress=False)
+
+
+def test_axial_rate_is_as_imposed(test_run):
+    """H33 is multiplied by (1 − ε̇ dt) per step, so −ln(1 − ε_a) grows as ε̇ t up to a relative
+    O(ε̇ dt) ≈ 1e-6: tolerance 1e-5.  And ε̇ = I/√(m/(P d))."""
+    r = test_run
+    rows = r.loading()
+    rate = r.info["strain_rate"]
+    m = 2500 * math.pi / 6 * D**3
+    assert rate == pytest.approx(I_RATE / math.sqrt(m / (P * D)), rel=1e-12)
+    x = -np.log(1 - rows["eps_a"])
+    slope = np.diff(x) / np.diff(rows["time"])
+    assert np.all(np.abs(slope / rate - 1) < 1e-5)
+    assert rows["eps_a"][-1] >= 0.02
+
+
+def test_lateral_stress_is_held(sample, test_run):
+    """σ̄11, σ̄22 (chunk means) stay at P in the mean.  The chunk means fluctuate by the
+    sample's own stress fluctuations (a few % of P at N = 150); over the ~100 loading
+    rows, correlated over the integral time (≈ 6 rows), the standard error of the mean is
+    ≈ 0.5 %: we require |mean − 1| < 2 % after the initial transient (2 integral times).
+    Without the integral action the proportional controller lags by M_a τ L_aa ≈ 7 % of P
+    here (τ: half a sound crossing of this small cell; more in larger cells): the test sees it."""
+    def mean_error(res):
+        rows = res.loading()
+        late = rows["eps_a"] > 2 * I_RATE  # two default integral times (1 inertial time each)
+        return max(abs(np.mean(rows["s1_p"][late]) - 1), abs(np.mean(rows["s2_p"][late]) - 1))
+
+    assert mean_error(test_run) < 0.02
+    assert test_run.summary["lateral"]["rms"] < 0.1
+    lagging = triaxial_compression(sample, P, to=0.01, inertia_number=I_RATE, integral_time=1e9, hold="strain",
+                                   progress=False)
+    assert mean_error(lagging) > 0.04
+
+
+def test_record_columns(test_run):
+    rec = test_run.record
+    n = len(rec["step"])
+    assert all(len(rec[k]) == n for k in FIELDS)
+    rows = test_run.loading()
+    for k in ("eps_a", "q_p", "eps_v", "phi", "zstar", "n3_2", "n3_4"):
+        assert np.all(np.isfinite(rows[k])), k
+    assert np.all((rows["n3_2"] > 0) & (rows["n3_2"] < 1) & (rows["n3_4"] < rows["n3_2"]))
+    # strain bookkeeping: ε_v = 1 − (1−ε1)(1−ε2)(1−ε3) (rectangular cell: V = H11 H22 H33)
+    ev = 1 - (1 - rows["eps_1"]) * (1 - rows["eps_2"]) * (1 - rows["eps_a"])
+    np.testing.assert_allclose(rows["eps_v"], ev, rtol=0, atol=1e-13)
+    assert np.all(np.diff(rows["eps_a"]) > 0)
+    assert rows["q_p"][-1] > 0.2  # the deviator builds up
+
+
+def test_saved_states_are_equilibrated(test_run):
+    """Initial, 0.01 and 0.02 states: the core's independent check (1e-4), lateral stresses
+    at P and, for a stress hold, σ33 at the value the test carried (1e-4 of each).  Each
+    loading phase stops at the first check past its target (at most one chunk beyond)."""
+    r = test_run
+    assert len(r.states) == 3 and r.strains[0] == 0.0
+    rows = r.loading()
+    chunk = np.diff(rows["eps_a"]).max()
+    for st, target in zip(r.states, (0.0, 0.01, 0.02)):
+        md = st.metadata
+        rep = equilibrium_report(st)
+        assert rep.is_equilibrium(1e-4), str(rep)
+        sig = np.diag(np.asarray(rep.stress))
+        np.testing.assert_allclose(sig[:2], P, rtol=1e-4)
+        assert sig[2] == pytest.approx(md["sigma33_target"] if target else P, rel=1e-4)
+        assert md["hold"] == ("consolidation" if target == 0 else "stress")
+        if target:
+            reached = rows["eps_a"][np.searchsorted(rows["eps_a"], target)]
+            assert target <= reached < target + chunk
+            # a constant-stress hold creeps forwards
+            assert md["eps_a"] >= reached
+    assert r.states[2].metadata["q_p"] > 0.2
+
+
+def test_loading_path_does_not_depend_on_the_saved_states(sample, test_run):
+    """Holds work on copies of the state: the loading rows are bit for bit those of a test
+    without saved states."""
+    plain = triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, progress=False)
+    a, b = test_run.loading(), plain.loading()
+    for k in ("step", "eps_a", "q_p", "eps_v", "s1_p", "n3_2"):
+        np.testing.assert_array_equal(a[k], b[k])
+    assert len(plain.states) == 2
+
+
+class _Kill(Progress):
+    """Progress display that interrupts the run at its ``after``-th call (a killed process)."""
+
+    def __init__(self, after):
+        super().__init__(False)
+        self.after, self.calls = after, 0
+
+    def __call__(self, *args, **kwargs):
+        self.calls += 1
+        if self.calls == self.after:
+            raise KeyboardInterrupt
+
+
+def test_resume_from_checkpoint_gives_the_same_test(tmp_path, sample, test_run):
+    """Killed during the first hold (the continuing state then lives in the checkpoint),
+    resumed: the same record and states, bit for bit."""
+    phase = np.asarray(test_run.record["phase"])
+    kind = np.asarray(test_run.record["kind"])
+    first_hold = int(np.nonzero(kind == 2)[0][0])
+    after = first_hold + 20 + len(np.unique(phase[:first_hold]))  # checks + one extra display per finished phase
+    ckpt = tmp_path / "t.ckpt"
+    with pytest.raises(KeyboardInterrupt):
+        triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, save_at=[0.01], progress=_Kill(after),
+                             checkpoint=ckpt, checkpoint_interval=0.0)
+    assert ckpt.exists()
+    again = triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, save_at=[0.01], progress=False,
+                                 checkpoint=ckpt)
+    for k in ("step", "eps_a", "q_p", "kind", "phase"):
+        np.testing.assert_array_equal(again.record[k], test_run.record[k])
+    for s1, s2 in zip(again.states, test_run.states):
+        np.testing.assert_array_equal(s1.positions, s2.positions)
+        np.testing.assert_array_equal(s1.contact_forces.tangential_force, s2.contact_forces.tangential_force)
+    with pytest.raises(q.InputError, match="another run"):
+        triaxial_compression(sample, P, to=0.03, inertia_number=I_RATE, progress=False, checkpoint=ckpt)
+
+
+def test_moduli_along_the_path(test_run):
+    mod = path_moduli(test_run.states)
+    assert mod["errors"] == [None] * 3
+    r0 = elastic_tensor(test_run.states[0])
+    assert mod["C33"][0] == r0.voigt[2, 2] and mod["C12"][0] == 0.5 * (r0.voigt[0, 1] + r0.voigt[1, 0])
+    for name in ("C11", "C22", "C33", "C44", "C55", "C66"):
+        assert np.all(mod[name] > 0), name
+    assert np.all(mod["dq_deps_a"] > 0)
+
+
+def test_bad_input(sample):
+    with pytest.raises(q.InputError, match="exactly one"):
+        triaxial_compression(sample, P, to=0.01, progress=False)
+    with pytest.raises(q.InputError, match="exactly one"):
+        triaxial_compression(sample, P, to=0.01, strain_rate=1.0, inertia_number=1e-3, progress=False)
+    with pytest.raises(q.InputError, match="strain_rate"):
+        triaxial_compression(sample, P, to=0.01, strain_rate=-1.0, progress=False)
+    with pytest.raises(q.InputError, match="to"):
+        triaxial_compression(sample, P, to=0.0, inertia_number=1e-3, progress=False)
+    with pytest.raises(q.InputError, match="save_at"):
+        triaxial_compression(sample, P, to=0.01, inertia_number=1e-3, save_at=[0.02], progress=False)
+    sheared = sample.deformed(np.array([[1, 0.01, 0], [0, 1, 0], [0, 0, 1]])).wrapped()
+    with pytest.raises(q.InputError, match="rectangular"):
+        triaxial_compression(sheared, P, to=0.01, inertia_number=1e-3, progress=False)
+
+
+# ------------------------------------------------------------------ CLI and pictures
+@pytest.fixture(scope="module")
+def sample_file(tmp_path_factory, sample):
+    path = tmp_path_factory.mktemp("tri") / "d.h5"
+    io.save(path, sample)
+    return path
+
+
+def test_cli_triaxial(tmp_path, sample_file, capsys):
+    out = tmp_path / "tri.h5"
+    assert main(["triaxial", str(sample_file), "--pressure", "1e5", "--inertia-number", "1e-3", "--to", "0.004",
+                 "--save-at", "0.002", "--quiet", "-o", str(out)]) == 0
+    states, labels = io.load_series(out)
+    assert len(states) == 3 and labels[0] == "0"
+    log = io.load_log(out)
+    assert {"eps_a", "q_p", "eps_v", "n3_2", "n3_4", "zstar", "phi"} <= set(log)
+    res = io.load_results(out)
+    assert len(res["moduli"]["C33"]) == 3 and res["triaxial"]["pressure"] == 1e5
+    assert not (tmp_path / "tri.h5.ckpt").exists()
+    text = capsys.readouterr().out
+    assert "q/P" in text and "C33 MPa" in text
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--inertia-number", "1e-3", "--to", "0.01"], "no such file"),
+    (["--strain-rate", "-5", "--to", "0.01"], "--strain-rate must be positive"),
+    (["--inertia-number", "1e-3", "--to", "0"], "--to must lie in"),
+    (["--inertia-number", "1e-3", "--to", "-0.1"], "--to must lie in"),
+    (["--strain-rate", "1", "--inertia-number", "1e-3", "--to", "0.01"], "only one of"),
+    (["--to", "0.01"], "give the axial rate"),
+    (["--inertia-number", "1e-3", "--to", "0.01", "--save-at", "0.001,x"], "--save-at"),
+])
+def test_cli_triaxial_bad_input(tmp_path, sample_file, capsys, args, message):
+    f = str(tmp_path / "missing.h5") if message == "no such file" else str(sample_file)
+    assert main(["triaxial", f, "--pressure", "1e5", *args, "--quiet", "-o", str(tmp_path / "o.h5")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def _is_png(path) -> bool:
+    data = Path(path).read_bytes()
+    return data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def test_pictures(tmp_path, test_run):
+    from quasistatic.plots import plot_orientation_path, plot_path_moduli, plot_triaxial
+    from quasistatic.texture import texture
+
+    assert _is_png(plot_triaxial([("D1", test_run.record), ("D2", test_run.record)], tmp_path / "t.png",
+                                 critical_q_p=1.04, critical_phi=0.596))
+    tex = [texture(s) for s in test_run.states]
+    assert _is_png(plot_orientation_path(tex, [f"eps_a = {e:.3f}" for e in test_run.strains], tmp_path / "o.png"))
+    assert _is_png(plot_path_moduli(path_moduli(test_run.states), tmp_path / "m.png"))
+    with pytest.raises(q.InputError):
+        plot_triaxial([], tmp_path / "x.png")
+
+
+# ------------------------------------------------------------------ validation (slow)
+VALIDATION_N = 4000
+
+
+def _validation_packings():
+    """Packings for the validation: $QS_TRIAXIAL_PACKINGS (a folder with A*.h5 and D*.h5 at
+    N = 4000, P = 100 kPa), else made here (seeds 1, 2)."""
+    folder = os.environ.get("QS_TRIAXIAL_PACKINGS")
+    if folder:
+        files = sorted(Path(folder).glob("[AD]*.h5"))
+        return {f.stem: io.load(f) for f in files}
+    return {f"{s}{seed}": prepare_state(s, n=VALIDATION_N, pressure=P, seed=seed, progress=False)
+            for s in ("A", "D") for seed in (1, 2)}
+
+
+@pytest.mark.slow
+def test_validation_dense_peaks_loose_does_not_same_critical_state():
+    """N = 4000, P = 100 kPa, μ = 0.3, I = 1e-3 (review Fig. 6b, docs/triaxial.md): A samples
+    peak and dilate, D samples do not peak; both reach the same critical state, φc ≈ 20°,
+    Φc ≈ 0.596.
+
+    "Peak": the maximum of the q/P curve smoothed over 0.01 of ε_a against the last 0.1 of
+    ε_a (plateau): a peak stands more than 10 standard deviations s of the smoothed curve on
+    the plateau above its mean, no peak means within 3 s (the maximum of ~10 independent
+    windows of noise).  Same critical state: A and D plateaus within 0.1 in q/P (≈ 2°) and
+    0.005 in Φ (the sample-to-sample spread measured at N = 1000, which shrinks as N^-1/2).
+    Values: the review's φc = 20° and Φc = 0.596 within 2.5° and 0.006 (its N = 4000
+    spread and the ≈ −1.5° offset measured at N = 1000).  At N = 1000 the D samples showed
+    a mild maximum (13–18 % above the plateau, docs/triaxial.md): this test checks whether
+    it persists at N = 4000."""
+    from quasistatic.md.triaxial import _moving_average
+
+    packs = _validation_packings()
+    out = {}
+    for k, p in packs.items():
+        res = triaxial_compression(p, P, to=0.3, inertia_number=1e-3, progress=False)
+        rows = res.loading()
+        qs = _moving_average(rows["q_p"], rows["eps_a"], 0.01)
+        late = rows["eps_a"] >= rows["eps_a"][-1] - 0.1
+        out[k] = (res.summary, qs.max(), qs[late].mean(), qs[late].std())
+    for k, (sm, qmax, plateau, s) in out.items():
+        cs = sm["critical"]
+        assert abs(cs["phi_deg"] - 20.0) <= 2.5, (k, cs)
+        assert abs(cs["solid_fraction"] - 0.596) <= 0.006, (k, cs)
+        if k.startswith("A"):
+            assert qmax > plateau + 10 * s, (k, qmax, plateau, s)
+            assert sm["ev_final"] < sm["ev_max"] - 0.02, (k, sm)  # dilates after a small contraction
+        else:
+            assert qmax <= plateau + 3 * s, (k, qmax, plateau, s)
+    qa = [v[0]["critical"]["q_p"] for k, v in out.items() if k.startswith("A")]
+    qd = [v[0]["critical"]["q_p"] for k, v in out.items() if k.startswith("D")]
+    fa = [v[0]["critical"]["solid_fraction"] for k, v in out.items() if k.startswith("A")]
+    fd = [v[0]["critical"]["solid_fraction"] for k, v in out.items() if k.startswith("D")]
+    assert abs(np.mean(qa) - np.mean(qd)) <= 0.1 and abs(np.mean(fa) - np.mean(fd)) <= 0.005
