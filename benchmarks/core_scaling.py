@@ -125,7 +125,17 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
         captured["matrix"] = a
         return f
 
+    real_iterative = red_mod.iterative
+
+    def timed_iterative(a, *args, **kw):
+        t = time.perf_counter()
+        f = real_iterative(a, *args, **kw)
+        captured["factor_seconds"] = time.perf_counter() - t  # the preconditioner's setup
+        captured["matrix"] = a
+        return f
+
     red_mod.factorize = timed_factorize  # measure factorize() inside reduced_solver, unchanged
+    red_mod.iterative = timed_iterative  # and the iterative setup (method cg, or auto above its threshold)
     with Stage(stages, "contacts"):
         contacts = find_contacts(packing)
     with Stage(stages, "assembly"):
@@ -153,6 +163,7 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
     with Stage(stages, "solve"):
         x = solver.solve(system.xi, system.xi_scale)
     red_mod.factorize = real_factorize
+    red_mod.iterative = real_iterative
     stages["factorization"]["factor_seconds"] = captured["factor_seconds"]
     stages["factorization"]["qtkq_seconds"] = stages["factorization"]["seconds"] - captured["factor_seconds"]
     c = system.affine + system.stress_coupling @ x / system.volume
@@ -167,9 +178,14 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
         "nnz_factor": int(solver.factor.nnz_factor), "symmetric": bool(solver.symmetric),
         "refinement_iterations": int(solver.iterations), "mechanism_shift": float(solver.shift),
         "rattlers": int(reduction.rattlers.sum()), "two_contact_spins": int(reduction.spin_modes.size),
-        "bulk_modulus": b, "shear_modulus": g,
+        "bulk_modulus": b, "shear_modulus": g, "method_used": solver.factor.method,
+        "preconditioner": solver.factor.ordering if solver.factor.method == "cg" else None,
+        "cg_iterations": solver.factor.stats["iterations"] if solver.factor.method == "cg" else None,
+        "cg_levels": solver.factor.stats.get("levels") if solver.factor.method == "cg" else None,
     }
-    if method == "cholmod":
+    if solver.factor.method == "cg":
+        out["ordering_used"] = f"cg/{solver.factor.ordering}, iterations {out['cg_iterations']}"
+    elif solver.factor.method == "cholmod":
         out["ordering_used"] = _ordering_used(solver.factor, a, ordering)
         try:  # Cholesky flops = Σ_j c_j² (c_j: non-zeros of column j of L, diagonal included)
             lmat = solver.factor._solve.__self__.L()
@@ -376,7 +392,7 @@ def summarise(runs: list[dict]) -> list[dict]:
         row["peak_gb"] = max(r["peak_rss_bytes"] for r in ok) / 1024**3
         for k in ("n_contacts", "n_dof", "n_reduced", "nnz_K", "nnz_reduced_matrix", "nnz_factor", "ordering_used",
                   "rattlers", "two_contact_spins", "refinement_iterations", "symmetric", "bulk_modulus",
-                  "shear_modulus"):
+                  "shear_modulus", "method_used", "cg_iterations", "cg_levels"):
             row[k] = ok[0].get(k)
         out.append(row)
     return out
@@ -433,6 +449,10 @@ def _fmt(x, d=3):
     if isinstance(x, float):
         return f"{x:.{d}g}" if abs(x) < 1e4 else f"{x:.3g}"
     return str(x)
+
+
+#: the toolkit's default (method="auto": CHOLMOD or AMG-CG by size, quasistatic.reduction)
+DEFAULT_CONFIG = "auto:default"
 
 
 def write_markdown(path: Path, rows, fits, info, packings, args):
@@ -525,17 +545,32 @@ def write_markdown(path: Path, rows, fits, info, packings, args):
             w, c = f.get("wall", {}), f.get("cpu", {})
             lines.append(f"| {s} | {w.get('sizes')} | {_fmt(w.get('exponent'))} | {_fmt(c.get('exponent'))} | "
                          f"{_fmt(c.get('exponent_largest3'))} |")
+    fits_default = fit_exponents(rows, DEFAULT_CONFIG)
+    if any(k in fits_default for k in ("factorization", "solve", "total")):
+        lines += ["", f"Exponents of the default `method=\"auto\"` ({DEFAULT_CONFIG}: CHOLMOD up to "
+                  "quasistatic.reduction.AMG_ABOVE reduced unknowns, AMG-preconditioned CG above), the sizes it ran:", "",
+                  "| stage | sizes | a (wall) | a (CPU) | a (CPU, largest 3) |", "|---|---|---|---|---|"]
+        for st in ("factorization", "solve", "total"):
+            f = fits_default.get(st)
+            if f:
+                w, c = f.get("wall", {}), f.get("cpu", {})
+                lines.append(f"| {st} | {w.get('sizes')} | {_fmt(w.get('exponent'))} | {_fmt(c.get('exponent'))} | "
+                             f"{_fmt(c.get('exponent_largest3'))} |")
     lines += ["", "## Aims", ""]
+    default_m, default_o = DEFAULT_CONFIG.split(":")
     for n, aim in AIMS.items():
-        r = next((r for r in rows if r["n"] == n and r["method"] == "cholmod" and r["ordering"] == "default"
-                  and r["status"] == "ok"), None)
+        r = next((r for r in rows if r["n"] == n and r["method"] == default_m and r["ordering"] == default_o
+                  and r["status"] == "ok"), None) or next(
+            (r for r in rows if r["n"] == n and r["method"] == "cholmod" and r["ordering"] == "default"
+             and r["status"] == "ok"), None)
         if not r:
             lines.append(f"- N = {n}: not factorized here (aim {aim} s): see the symbolic analysis above.")
         if r:
             best = min((x for x in rows if x["n"] == n and x["status"] == "ok" and x["method"] != "none"),
                        key=lambda x: x["total_s"])
-            lines.append(f"- N = {n}: {r['total_s']:.2f} s wall, {r['total_cpu_s']:.2f} s CPU with the default (aim {aim} s: "
-                         f"{'met' if r['total_s'] < aim else 'NOT met'}); fastest {best['method']}:{best['ordering']} "
+            lines.append(f"- N = {n}: {r['total_s']:.2f} s wall, {r['total_cpu_s']:.2f} s CPU with {r['method']}:{r['ordering']} "
+                         f"({r.get('ordering_used')}; aim {aim} s of CPU: "
+                         f"{'met' if r['total_cpu_s'] < aim else 'NOT met'}); fastest {best['method']}:{best['ordering']} "
                          f"{best['total_s']:.2f} s wall, {best['total_cpu_s']:.2f} s CPU.")
     path.write_text("\n".join(lines) + "\n")
 
@@ -565,6 +600,11 @@ def plot(path: Path, rows, fits):
         a = fits.get(s, {}).get("cpu", {}).get("exponent")
         ax1.loglog(n, [pts[k] for k in n], marker=mk, lw=2.2 if s == "total" else 1.2,
                    label=label + (f"  (N^{a:.2f})" if a is not None else ""))
+    auto = sorted((r for r in ok if f"{r['method']}:{r['ordering']}" == DEFAULT_CONFIG), key=lambda r: r["n"])
+    if auto:
+        a = fit_exponents(rows, DEFAULT_CONFIG).get("total", {}).get("cpu", {}).get("exponent")
+        ax1.loglog([r["n"] for r in auto], [r["total_cpu_s"] for r in auto], "k-", marker="P", lw=2.4,
+                   label="total, default method=auto (CHOLMOD / AMG-CG)" + (f"  (N^{a:.2f})" if a is not None else ""))
     wall = sorted((r for r in ok if (r["method"], r["ordering"]) == ("cholmod", "default")), key=lambda r: r["n"])
     if wall:
         ax1.loglog([r["n"] for r in wall], [r["total_s"] for r in wall], "k--", marker="*", mfc="none",

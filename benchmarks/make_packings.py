@@ -32,6 +32,16 @@ Usage::
 Packings are written to DIR/packing_N{N}_seed{S}[_tile{N0}x{m}].h5 (default
 benchmarks/.cache, ignored by git); an existing file is reused.  ``load_or_make(n)`` does
 the same from Python.
+
+Near-jamming variants (the hard case of the solvers): recipe ("md", state, P), the MD
+preparation ``quasistatic.md.prepare_state(state, n=N, pressure=P, seed=S)`` (states A–D,
+docs/md.md), written to DIR/md_{state}_N{N}_P{P}_seed{S}.h5 (``load_or_make_md``); and a
+compression path of such a state through PATH_PRESSURES (``quasistatic.md.compress_isotropic``),
+an HDF5 series (``quasistatic.io.load_series``) in DIR/path_{state}_N{N}_seed{S}.h5
+(``load_or_make_path``)::
+
+    python benchmarks/make_packings.py --md D,A --sizes 1000        # 10 kPa states D and A
+    python benchmarks/make_packings.py --path D --sizes 1000        # D compressed 10 kPa -> 1 MPa
 """
 
 from __future__ import annotations
@@ -315,6 +325,57 @@ def load_or_make(n: int, seed: int = 1, cache=DEFAULT_CACHE, log=print, tiled: b
     return p
 
 
+# -- near-jamming states and compression paths (MD) -------------------------------------
+#: pressure of the near-jamming states (Pa); the benchmark packings above are at ~4e7 Pa
+MD_PRESSURE = 1e4
+#: the compression path: 11 states, 10 kPa to 1 MPa, each 1.58 times the pressure of the last
+PATH_PRESSURES = tuple(float(x) for x in np.geomspace(1e4, 1e6, 11))
+
+
+def md_cache_path(state: str, n: int, pressure: float = MD_PRESSURE, seed: int = 1, cache=DEFAULT_CACHE) -> Path:
+    return Path(cache) / f"md_{state}_N{n}_P{pressure:g}_seed{seed}.h5"
+
+
+def load_or_make_md(state: str, n: int, pressure: float = MD_PRESSURE, seed: int = 1, cache=DEFAULT_CACHE, log=print):
+    """State ``state`` (A–D) of ``n`` glass beads at ``pressure`` made by quasistatic.md.prepare_state (cached)."""
+    path = md_cache_path(state, n, pressure, seed, cache)
+    if path.exists():
+        return load(path)
+    from quasistatic.md import prepare_state
+
+    t0 = time.process_time()
+    log(f"  prepare_state({state!r}, n={n}, pressure={pressure:g}, seed={seed}) ...")
+    p = prepare_state(state, n=n, pressure=pressure, seed=seed, progress=False)
+    p = replace(p, metadata={**p.metadata, "source": "benchmarks/make_packings.py", "recipe": ["md", state, pressure],
+                             "cpu_seconds": time.process_time() - t0, "load_average": os.getloadavg()})
+    save(path, p)
+    log(f"  {state}: phi = {p.metadata['phi']:.4f}, z* = {p.metadata['zstar']:.3f}, "
+        f"rattlers {p.metadata['rattler_fraction']:.3f}, {time.process_time() - t0:.0f} CPU s")
+    return p
+
+
+def path_cache_path(state: str, n: int, seed: int = 1, cache=DEFAULT_CACHE) -> Path:
+    return Path(cache) / f"path_{state}_N{n}_seed{seed}.h5"
+
+
+def load_or_make_path(state: str, n: int, seed: int = 1, cache=DEFAULT_CACHE, log=print):
+    """(packings, labels): state ``state`` compressed through PATH_PRESSURES (cached HDF5 series)."""
+    from quasistatic.io import load_series
+
+    path = path_cache_path(state, n, seed, cache)
+    if not path.exists():
+        from quasistatic.md import compress_isotropic
+
+        start = load_or_make_md(state, n, PATH_PRESSURES[0], seed, cache, log)
+        t0 = time.process_time()
+        log(f"  compress_isotropic through {len(PATH_PRESSURES) - 1} pressures ...")
+        states = [start] + compress_isotropic(start, PATH_PRESSURES[1:], progress=False)
+        save(path, states[-1], series=states, labels=[f"{p:.6g}" for p in PATH_PRESSURES])
+        log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = "
+            + ", ".join(f"{p.metadata['zstar']:.3f}" for p in states))
+    return load_series(path)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="1000,4000")
@@ -323,8 +384,21 @@ def main(argv=None):
     ap.add_argument("--force", action="store_true", help="regenerate even if cached")
     ap.add_argument("--tiled", action="store_true", help="make the tiled variant (control of the tiling recipe)")
     ap.add_argument("--direct", action="store_true", help="make every size directly from random positions")
+    ap.add_argument("--md", default=None, metavar="STATES",
+                    help=f"make the MD states (e.g. D,A) at {MD_PRESSURE:g} Pa for each size instead")
+    ap.add_argument("--path", default=None, metavar="STATES",
+                    help="make the compression path of these MD states for each size instead")
     args = ap.parse_args(argv)
     tiled = True if args.tiled else (False if args.direct else None)
+    if args.md or args.path:
+        for n in [int(float(s)) for s in args.sizes.split(",")]:
+            for st in (args.md or "").split(","):
+                if st:
+                    load_or_make_md(st.strip().upper(), n, seed=args.seed, cache=args.cache)
+            for st in (args.path or "").split(","):
+                if st:
+                    load_or_make_path(st.strip().upper(), n, seed=args.seed, cache=args.cache)
+        return
     for n in [int(float(s)) for s in args.sizes.split(",")]:
         path = cache_path(n, args.seed, args.cache, tiled)
         if path.exists() and not args.force:

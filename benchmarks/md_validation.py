@@ -46,7 +46,7 @@ def main(argv=None) -> int:
         return 1
     recs = []
     for f in files:
-        series = load_series(f)
+        series, _ = load_series(f)
         state, seed = f.stem.split("_seed")
         path = []
         for p in series:

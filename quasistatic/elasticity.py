@@ -186,6 +186,8 @@ def elastic_tensor(
     sliding: str = "elastic",
     method: str = "auto",
     ordering: str = "default",
+    tolerance: float | None = None,
+    solver=None,
 ) -> ElasticResult:
     """Tangent elastic tensor of ``packing`` and everything derived from it.
 
@@ -195,6 +197,9 @@ def elastic_tensor(
     prestress : include the geometric terms of the carried forces (default) or not.
     sliding : "elastic" (contacts at the Coulomb limit keep K_T, default) or "free" (K_T = 0 there).
     method, ordering : linear solver backend and fill-reducing ordering (quasistatic.linalg).
+    tolerance : relative residual of the iterative solves (default quasistatic.reduction.ITERATIVE_TOLERANCE).
+    solver : a callable (system, reduction, packing=...) -> ReducedSolver used instead of
+        quasistatic.reduction.reduced_solver, e.g. a quasistatic.pathsolve.PathSolver.
     """
     timings = {}
     t0 = time.perf_counter()
@@ -209,7 +214,11 @@ def elastic_tensor(
     timings["assembly"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     red = reduce_dofs(packing, contacts, system, frictionless)
-    solver = reduced_solver(system, red, method=method, ordering=ordering, packing=packing)
+    if solver is None:
+        opts = {} if tolerance is None else {"tolerance": tolerance}
+        solver = reduced_solver(system, red, method=method, ordering=ordering, packing=packing, **opts)
+    else:
+        solver = solver(system, red, packing=packing)
     timings["factorization"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     x = solver.solve(system.xi, system.xi_scale)  # (ndof, 6)

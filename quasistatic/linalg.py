@@ -1,4 +1,4 @@
-"""Sparse symmetric factorization: the ONLY module that imports scikit-sparse.
+"""Sparse symmetric solvers: the ONLY module that imports scikit-sparse (and pyamg).
 
 ``factorize(A)`` returns a :class:`Factor` of a symmetric positive definite sparse
 matrix.  CHOLMOD (scikit-sparse) is used when installed — both the 0.4 API
@@ -7,7 +7,13 @@ handled here and nowhere else.  Without it, SciPy's SuperLU in symmetric mode (n
 pivoting, so the diagonal of U gives the inertia) takes over, with a warning.
 A matrix that is not positive definite raises :class:`IndefiniteStiffnessError` (a
 negative pivot: unstable) or :class:`SingularStiffnessError` (a zero pivot: floppy mode),
-with the offending column when the backend reports it.
+with the offending column when the backend reports it.  :class:`Symbolic` keeps CHOLMOD's
+symbolic analysis (ordering, supernodes) of a pattern for numeric refactorizations.
+
+``iterative(A, groups)`` wraps conjugate gradients on all right-hand sides at once as a
+Factor, preconditioned by smoothed-aggregation algebraic multigrid (:func:`multigrid`:
+aggregation and prolongation by pyamg, when installed, the V-cycle here; :func:`rebuild`
+for a nearby matrix) or by block Jacobi.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -29,6 +36,11 @@ except ImportError:  # pragma: no cover - depends on the installation
     _cholmod = None
     CHOLMOD_API = None
 
+try:  # pyamg: the aggregation and Galerkin products of the multigrid setup
+    import pyamg as _pyamg
+except ImportError:  # pragma: no cover - depends on the installation
+    _pyamg = None
+
 ORDERINGS = ("default", "amd", "metis", "nesdis", "natural", "best")
 
 
@@ -38,6 +50,10 @@ class SolverFallbackWarning(UserWarning):
 
 def cholmod_available() -> bool:
     return _cholmod is not None
+
+
+def amg_available() -> bool:
+    return _pyamg is not None
 
 
 @dataclass
@@ -55,9 +71,11 @@ class Factor:
     nnz_factor: int
     _solve: object = field(repr=False)
 
-    def solve(self, b: np.ndarray) -> np.ndarray:
+    def solve(self, b: np.ndarray, tolerance=None) -> np.ndarray:
+        """x with A x = b; ``tolerance`` (scalar or (k,)): relative residual of an iterative
+        solve for this call (ignored by direct factors, which are exact)."""
         b = np.asarray(b, dtype=float)
-        x = self._solve(b)
+        x = self._solve(b) if tolerance is None or self.method != "cg" else self._solve(b, tolerance)
         return np.asarray(x).reshape(b.shape)
 
 
@@ -79,6 +97,19 @@ def _cholmod_ordering(ordering: str) -> str:
     return "nesdis" if ordering == "default" else ordering
 
 
+def _cholmod_error(exc: Exception, n: int, scale: float) -> StiffnessError:
+    """The typed error for an exception raised by CHOLMOD on an (n, n) matrix."""
+    if "positive definite" in str(exc).lower() or type(exc).__name__.endswith("PositiveDefiniteError"):
+        # CHOLMOD reports the failing column in its permuted order only: not a grain index
+        return _not_pd(str(exc), None, scale, None)
+    if "too large" in str(exc).lower() or type(exc).__name__.endswith(("TooLargeError", "OverflowError")):
+        return StiffnessError(
+            f"the Cholesky factor of this {n}-unknown matrix exceeds CHOLMOD's 32-bit index limit (2^31 "
+            "entries, about 80000 grains): use the iterative solver (--solver cg)"
+        )
+    return StiffnessError(f"CHOLMOD failed: {exc}")
+
+
 def _cholmod_factor(a: sp.csc_matrix, ordering: str) -> Factor:
     n = a.shape[0]
     scale = float(np.abs(a.diagonal()).max()) if n else 1.0
@@ -93,16 +124,87 @@ def _cholmod_factor(a: sp.csc_matrix, ordering: str) -> Factor:
             nnz = int(getattr(f, "nnz", 0) or 0)
             solve = f.solve
     except Exception as exc:  # CholmodNotPositiveDefiniteError and friends
-        if "positive definite" in str(exc).lower() or type(exc).__name__.endswith("PositiveDefiniteError"):
-            # CHOLMOD reports the failing column in its permuted order only: not a grain index
-            raise _not_pd(str(exc), None, scale, None) from None
-        if "too large" in str(exc).lower() or type(exc).__name__.endswith("TooLargeError"):
-            raise StiffnessError(
-                f"the Cholesky factor of this {n}-unknown matrix exceeds CHOLMOD's 32-bit index limit (2^31 "
-                "entries, about 80000 grains): use the iterative solver (--solver cg)"
-            ) from None
-        raise StiffnessError(f"CHOLMOD failed: {exc}") from None
+        raise _cholmod_error(exc, n, scale) from None
     return Factor(n, "cholmod", ordering, nnz, solve)
+
+
+class Symbolic:
+    """CHOLMOD's symbolic analysis (ordering, elimination tree, supernodes) of one pattern.
+
+    ``Symbolic(pattern, ordering)`` analyzes the pattern of the symmetric sparse ``pattern``
+    (n, n) (its values are ignored); :meth:`factorize` then computes the numeric factor of
+    any matrix whose stored entries lie in that pattern (:meth:`embed` puts a matrix into
+    it, explicit zeros included), skipping the analysis.  The factor is computed in place:
+    a new factorization invalidates the Factor returned by the previous one.
+    0.4 API: ``analyze`` + ``Factor.cholesky_inplace``; 0.5 API: ``CholeskyFactor(A)`` +
+    ``.factorize(A)``.
+    """
+
+    def __init__(self, pattern, ordering: str = "default"):
+        if not cholmod_available():
+            raise StiffnessError("symbolic analysis needs scikit-sparse (CHOLMOD), which is not installed")
+        if ordering not in ORDERINGS:
+            raise ValueError(f"ordering must be one of {ORDERINGS}, got {ordering!r}")
+        a = sp.csc_matrix(pattern, dtype=float, copy=True)  # its values are overwritten below
+        if a.shape[0] != a.shape[1]:
+            raise ValueError(f"matrix must be square, got {a.shape}")
+        a.sum_duplicates()
+        a.sort_indices()
+        self.n, self.ordering = a.shape[0], ordering
+        self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
+        # one int64 key per stored entry, column-major like the CSC arrays (sorted)
+        self._keys = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(self.indptr)) * self.n + self.indices
+        a.data[:] = 1.0
+        try:
+            if CHOLMOD_API == "0.4":
+                self._f = _cholmod.analyze(a, ordering_method=_cholmod_ordering(ordering), mode="supernodal")
+            else:  # 0.5 API
+                self._f = _cholmod.CholeskyFactor(sp.csc_array(a), order=_cholmod_ordering(ordering))
+        except Exception as exc:
+            raise _cholmod_error(exc, self.n, 1.0) from None
+
+    @property
+    def nnz(self) -> int:
+        return int(self.indices.size)
+
+    def contains(self, a) -> bool:
+        """True if every stored entry of ``a`` (n, n) lies in the analyzed pattern."""
+        a = sp.csc_matrix(a, copy=True)
+        if a.shape != (self.n, self.n):
+            return False
+        a.sum_duplicates()
+        keys = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(a.indptr)) * self.n + a.indices
+        pos = np.searchsorted(self._keys, keys)
+        return bool(np.all(pos < self._keys.size) and np.all(self._keys[np.minimum(pos, self._keys.size - 1)] == keys))
+
+    def embed(self, a) -> sp.csc_matrix:
+        """``a`` (n, n) with the analyzed pattern exactly (zeros where ``a`` stores nothing)."""
+        a = sp.csc_matrix(a, dtype=float, copy=True)
+        if a.shape != (self.n, self.n):
+            raise ValueError(f"matrix shape {a.shape} differs from the analyzed ({self.n}, {self.n})")
+        a.sum_duplicates()
+        keys = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(a.indptr)) * self.n + a.indices
+        pos = np.minimum(np.searchsorted(self._keys, keys), self._keys.size - 1)
+        if not np.all(self._keys[pos] == keys):
+            raise ValueError("the matrix has entries outside the analyzed pattern: analyze their union")
+        data = np.zeros(self._keys.size)
+        data[pos] = a.data
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def factorize(self, a) -> Factor:
+        """Numeric Cholesky factor of the SPD ``a`` (n, n), whose entries lie in the pattern."""
+        a = self.embed(a)
+        scale = float(np.abs(a.diagonal()).max()) if self.n else 1.0
+        try:
+            if CHOLMOD_API == "0.4":
+                self._f.cholesky_inplace(a)
+                solve = self._f.solve_A
+            else:
+                self._f.factorize(sp.csc_array(a))
+                solve = self._f.solve
+        except Exception as exc:
+            raise _cholmod_error(exc, self.n, scale) from None
+        return Factor(self.n, "cholmod", self.ordering, -1, solve)
 
 
 def _splu_factor(a: sp.csc_matrix, ordering: str) -> Factor:
@@ -182,64 +284,317 @@ def block_jacobi(a, groups: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=a.shape)
 
 
-def pcg(a, b: np.ndarray, m, tolerance: float, max_iterations: int) -> tuple[np.ndarray, int]:
+def pcg(a, b: np.ndarray, m, tolerance: float, max_iterations: int, x0: np.ndarray | None = None,
+        ) -> tuple[np.ndarray, int]:
     """Preconditioned conjugate gradients on all columns of ``b`` (n, k) at once.
 
     One sparse product with an (n, k) block per iteration instead of k separate solves
-    (several times faster for the six strain right-hand sides).  Stops when every column
-    has ‖r‖ ≤ tolerance ‖b‖; returns (x, iterations) or raises StiffnessError.
+    (several times faster for the six strain right-hand sides); converged columns drop out
+    of the products.  ``m @ r`` applies the preconditioner to an (n, j) block.  Stops when
+    every column has ‖r‖ ≤ tolerance ‖b‖ (tolerance: scalar or one per column); returns
+    (x, iterations), or raises IndefiniteStiffnessError (a direction with pᵀAp ≤ 0) or
+    StiffnessError (no convergence).
+    ``x0`` (n, k): a starting guess (e.g. the solution of a nearby matrix).
     """
-    x = np.zeros_like(b)
-    r = b.copy()
-    bnorm = np.linalg.norm(b, axis=0)
-    live = bnorm > 0
-    z = m @ r
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float).reshape(b.shape)
+    r = b.copy() if x0 is None else b - a @ x
+    target = np.broadcast_to(tolerance, b.shape[1:]) * np.linalg.norm(b, axis=0)  # residual to reach
+    live = np.linalg.norm(r, axis=0) > target
+    if not live.any():
+        return x, 0
+    z = np.zeros_like(b)
+    z[:, live] = m @ r[:, live]
     p = z.copy()
     rz = np.einsum("ij,ij->j", r, z)
     for it in range(1, max_iterations + 1):
-        ap = a @ p
-        pap = np.einsum("ij,ij->j", p, ap)
-        if np.any(pap[live] <= 0):
-            raise StiffnessError("conjugate gradients met a direction of non-positive stiffness: the matrix is "
-                                 "not positive definite; run `quasistatic stability`")
-        alpha = np.where(live, rz / np.where(live, pap, 1.0), 0.0)
-        x += p * alpha
-        r -= ap * alpha
-        live &= np.linalg.norm(r, axis=0) > tolerance * bnorm
+        cols = np.flatnonzero(live)
+        ap = a @ p[:, cols]
+        pap = np.einsum("ij,ij->j", p[:, cols], ap)
+        if np.any(pap <= 0):
+            raise IndefiniteStiffnessError("conjugate gradients met a direction of non-positive stiffness: the "
+                                           "matrix is not positive definite; run `quasistatic stability`")
+        alpha = rz[cols] / pap
+        x[:, cols] += p[:, cols] * alpha
+        r[:, cols] -= ap * alpha
+        live[cols] = np.linalg.norm(r[:, cols], axis=0) > target[cols]
         if not live.any():
             return x, it
-        z = m @ r
-        rz_new = np.einsum("ij,ij->j", r, z)
-        beta = np.where(live, rz_new / np.where(rz != 0, rz, 1.0), 0.0)
-        rz = rz_new
-        p = z + p * beta
+        cols = np.flatnonzero(live)
+        z[:, cols] = m @ r[:, cols]
+        rz_new = np.einsum("ij,ij->j", r[:, cols], z[:, cols])
+        beta = rz_new / np.where(rz[cols] != 0, rz[cols], 1.0)
+        rz[cols] = rz_new
+        p[:, cols] = z[:, cols] + p[:, cols] * beta
     raise StiffnessError(
-        f"conjugate gradients did not reach a relative residual of {tolerance:g} in {max_iterations} iterations: "
+        f"conjugate gradients did not reach a relative residual of {np.min(tolerance):g} in {max_iterations} "
+        "iterations: "
         "the stiffness matrix is ill-conditioned; use a direct solver (--solver cholmod)"
     )
 
 
-def iterative(a, groups: np.ndarray, tolerance: float = 1e-8, max_iterations: int = 20000) -> Factor:
-    """Conjugate gradients preconditioned by block Jacobi, wrapped as a :class:`Factor`.
+# -- algebraic multigrid --------------------------------------------------------------
+#: Smoothing: Chebyshev polynomial of degree AMG_DEGREE in D⁻¹A (D: the diagonal blocks of
+#: one grain on the finest level, of one aggregate's coarse unknowns below), targeting the
+#: eigenvalues in [λmax / AMG_RATIO, λmax]; coarsening by pyamg's smoothed aggregation (the
+#: prolongation smoothed with pyamg's AMG_WEIGHTING weights) down to at most AMG_MAX_COARSE
+#: unknowns, whose dense inverse is applied without BLAS.  Chosen on the benchmark packings
+#: (N = 1000 and 4000, dense and near jamming): degrees 2, 3, 4 cost the same to ±10 % (fewer
+#: iterations, dearer cycles), grain blocks take half the iterations of the point diagonal
+#: near jamming, rotations added to the translations of the near-null space save no
+#: iteration and double the setup, "local" weights give the same iterations as pyamg's
+#: spectral estimate at a third of the setup, a coarsest level of ≤ 250 keeps its inverse
+#: cheap (a BLAS call in the cycle would wake OpenBLAS's threads, whose spinning doubled the
+#: CPU time of the cycle on this 2-core machine).
+AMG_DEGREE = 3
+AMG_RATIO = 30.0
+AMG_MAX_COARSE = 250
+AMG_WEIGHTING = "local"
+#: λmax is the largest Ritz value of AMG_LANCZOS_STEPS preconditioned Lanczos (CG) steps,
+#: a lower bound, times AMG_SAFETY: a Chebyshev smoother amplifies the modes above its
+#: interval, so the estimate must not fall short of λmax.
+AMG_LANCZOS_STEPS = 12
+AMG_SAFETY = 1.1
 
-    For matrices too large to factorize.  ``tolerance`` is the relative residual of each
-    solve; moduli, being quadratic forms of the solution, converge about as its square
-    (benchmarks/results/solvers.md).  CG does not certify positive definiteness (it raises
-    only if it meets a non-positive direction): use the stability analysis for that.
+
+def _dot(u: np.ndarray, v: np.ndarray) -> float:
+    # not BLAS: on this shared machine OpenBLAS threads spin on vector dot products
+    return float(np.einsum("i,i->", u, v))
+
+
+def _lambda_max(a, dinv, steps: int = AMG_LANCZOS_STEPS, seed: int = 0) -> float:
+    """Largest eigenvalue of D⁻¹A (a, dinv (n, n) SPD): Ritz value of preconditioned Lanczos."""
+    n = a.shape[0]
+    r = np.random.default_rng(seed).standard_normal(n)
+    z = dinv @ r
+    p = z.copy()
+    rz = _dot(r, z)
+    alphas, betas = [], []
+    for _ in range(min(steps, n)):
+        ap = a @ p
+        pap = _dot(p, ap)
+        if not pap > 0:
+            break
+        alpha = rz / pap
+        r -= alpha * ap
+        z = dinv @ r
+        rz_new = _dot(r, z)
+        alphas.append(alpha)
+        betas.append(rz_new / rz)
+        if not rz_new > 1e-30 * rz:
+            break
+        p = z + betas[-1] * p
+        rz = rz_new
+    k = len(alphas)
+    if k == 0:
+        return 1.0
+    # the CG coefficients give the Lanczos tridiagonal matrix of D⁻¹A
+    t = np.zeros((k, k))
+    for j in range(k):
+        t[j, j] = 1.0 / alphas[j] + (betas[j - 1] / alphas[j - 1] if j else 0.0)
+        if j + 1 < k:
+            t[j, j + 1] = t[j + 1, j] = np.sqrt(betas[j]) / alphas[j]
+    return float(np.linalg.eigvalsh(t)[-1])
+
+
+@dataclass
+class _Level:
+    a: sp.csr_matrix  # operator of this level
+    p: sp.csr_matrix  # prolongation from the next coarser level
+    r: sp.csr_matrix  # restriction to it (Pᵀ)
+    dinv: sp.csr_matrix  # inverse diagonal blocks D⁻¹
+    da: sp.csr_matrix  # D⁻¹A (the blocks are inside A's block pattern: same nnz as A)
+    lmax: float  # upper end of the smoothed spectrum of D⁻¹A
+
+
+class Multigrid:
+    """Symmetric V-cycle of smoothed aggregation: ``m @ r`` ≈ A⁻¹ r, r (n,) or (n, k).
+
+    Every operation acts on the k columns at once (sparse × dense-block products).  Pre-
+    and post-smoothing are the same Chebyshev polynomial, so the cycle is a symmetric
+    positive definite operator: a preconditioner for conjugate gradients.  The smoother
+    iterates on the preconditioned residual z = D⁻¹(b − A x) with D⁻¹A formed once: one
+    sparse product per degree instead of two.
     """
-    a = sp.csr_matrix(a, dtype=float)
-    m = block_jacobi(a, groups)
-    stats = {"iterations": []}
 
-    def solve(b):
+    def __init__(self, levels: list, coarse: np.ndarray, degree: int = AMG_DEGREE, ratio: float = AMG_RATIO):
+        self.levels = levels
+        self.coarse = coarse  # dense inverse (or pseudo-inverse) of the coarsest operator
+        self.degree = int(degree)
+        self.ratio = float(ratio)
+
+    @property
+    def sizes(self) -> list[int]:
+        return [lv.a.shape[0] for lv in self.levels] + [int(self.coarse.shape[0])]
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of the hierarchy (operators, transfers, smoother blocks, coarse inverse)."""
+        n = sum(lv.a.nnz + lv.p.nnz + lv.r.nnz + lv.dinv.nnz + lv.da.nnz for lv in self.levels)
+        return int(n + self.coarse.size)
+
+    def _smooth(self, lv: _Level, zb: np.ndarray, x: np.ndarray | None) -> np.ndarray:
+        """``degree`` Chebyshev steps for lv.a x = b from x (None: from 0); zb = D⁻¹b."""
+        lo = lv.lmax / self.ratio
+        theta, delta = 0.5 * (lv.lmax + lo), 0.5 * (lv.lmax - lo)
+        sigma = theta / delta
+        rho = 1.0 / sigma
+        z = zb if x is None else zb - lv.da @ x
+        d = z / theta
+        x = d.copy() if x is None else x + d
+        for _ in range(1, self.degree):
+            z = z - lv.da @ d
+            rho_new = 1.0 / (2.0 * sigma - rho)
+            d = (rho_new * rho) * d + (2.0 * rho_new / delta) * z
+            rho = rho_new
+            x += d
+        return x
+
+    def _cycle(self, k: int, b: np.ndarray) -> np.ndarray:
+        if k == len(self.levels):
+            # the dense coarse inverse by einsum, not BLAS: a BLAS call here would wake
+            # OpenBLAS's threads, whose spinning between calls doubles the CPU time of the cycle
+            return np.einsum("ij,jk->ik", self.coarse, b)
+        lv = self.levels[k]
+        zb = lv.dinv @ b
+        x = self._smooth(lv, zb, None)
+        x += lv.p @ self._cycle(k + 1, lv.r @ (b - lv.a @ x))
+        return self._smooth(lv, zb, x)
+
+    def __matmul__(self, r: np.ndarray) -> np.ndarray:
+        r = np.asarray(r, dtype=float)
+        x = self._cycle(0, r[:, None] if r.ndim == 1 else r)
+        return x[:, 0] if r.ndim == 1 else x
+
+
+def multigrid(a, near_null: np.ndarray, groups: np.ndarray | None = None, *, degree: int | None = None,
+              ratio: float | None = None, max_coarse: int | None = None) -> Multigrid:
+    """Smoothed-aggregation hierarchy of the SPD matrix ``a`` (n, n): a :class:`Multigrid`.
+
+    ``near_null`` (n, m): the vectors of low energy that the coarse spaces must represent —
+    for a contact network the rigid translations of the grains (quasistatic.reduction);
+    ``groups`` (n,): the grain of each unknown, whose blocks the finest smoother inverts.
+    Needs pyamg (aggregation, smoothed prolongation, Galerkin products).
+    """
+    if _pyamg is None:
+        raise StiffnessError("algebraic multigrid needs pyamg (pip install pyamg)")
+    a = sp.csr_matrix(a, dtype=float)
+    near_null = np.ascontiguousarray(near_null, dtype=float).reshape(a.shape[0], -1)
+    m = near_null.shape[1]
+    # module constants read at call time (the benchmarks vary them)
+    max_coarse = AMG_MAX_COARSE if max_coarse is None else int(max_coarse)
+    degree = AMG_DEGREE if degree is None else int(degree)
+    ratio = AMG_RATIO if ratio is None else float(ratio)
+    # prolongation smoothing with the local (Gershgorin) weight: pyamg's default estimates the
+    # spectral radius by Arnoldi in Python on vectors, slower than everything else of the setup
+    ml = _pyamg.smoothed_aggregation_solver(a, B=near_null, max_coarse=max_coarse, keep=False,
+                                            smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": AMG_WEIGHTING}))
+    transfers = [(sp.csr_matrix(lv.P), sp.csr_matrix(lv.R)) for lv in ml.levels[:-1]]
+    return _build(a, transfers, groups, m, degree, ratio)
+
+
+def _build(a: sp.csr_matrix, transfers: list, groups, m: int, degree: int, ratio: float) -> Multigrid:
+    """The hierarchy of ``a`` on given transfers (P, R) per level: Galerkin operators R A P,
+    smoother blocks, λmax, and the dense inverse of the coarsest operator."""
+    levels = []
+    ak = a
+    for k, (p, r) in enumerate(transfers):
+        # coarse unknowns come in runs of m per aggregate (one per near-null vector)
+        g = groups if (k == 0 and groups is not None) else np.arange(ak.shape[0]) // m
+        dinv = block_jacobi(ak, g)
+        levels.append(_Level(ak, p, r, dinv, (dinv @ ak).tocsr(), AMG_SAFETY * _lambda_max(ak, dinv)))
+        ak = (r @ ak @ p).tocsr()
+    ac = ak.toarray()
+    try:
+        coarse = sla.cho_solve(sla.cho_factor(ac), np.eye(ac.shape[0]))
+    except np.linalg.LinAlgError:  # a coarse mechanism (consistent right-hand sides only)
+        coarse = sla.pinvh(ac)
+    mg = Multigrid(levels, coarse, degree, ratio)
+    mg._groups, mg._m = groups, m
+    return mg
+
+
+def rebuild(mg: Multigrid, a, *, prolongation=None, groups=None) -> Multigrid:
+    """``mg``'s aggregation and prolongations with the operators of a new matrix ``a``.
+
+    For a sequence of nearby matrices (a compression path, quasistatic.pathsolve): the
+    Galerkin operators, smoothers and coarse inverse follow ``a``; pyamg's aggregation,
+    candidate fitting and prolongation smoothing are skipped.  ``prolongation`` (n, n1)
+    replaces the finest one (e.g. the old one mapped to the unknowns of ``a``, when they
+    differ), ``groups`` (n,) the finest smoother's blocks."""
+    a = sp.csr_matrix(a, dtype=float)
+    transfers = [(lv.p, lv.r) for lv in mg.levels]
+    if prolongation is not None:
+        p0 = sp.csr_matrix(prolongation)
+        transfers[0] = (p0, p0.T.tocsr())
+    if transfers[0][0].shape[0] != a.shape[0]:
+        raise ValueError(f"matrix shape {a.shape} does not fit the finest prolongation {transfers[0][0].shape}")
+    return _build(a, transfers, mg._groups if groups is None else groups, mg._m, mg.degree, mg.ratio)
+
+
+PRECONDITIONERS = ("auto", "amg", "block-jacobi")
+
+
+def iterative(a, groups: np.ndarray, tolerance: float = 1e-8, max_iterations: int = 20000, *,
+              preconditioner: str = "auto", near_null: np.ndarray | None = None,
+              fallback_shift: np.ndarray | None = None) -> Factor:
+    """Conjugate gradients on the SPD matrix ``a`` (n, n), wrapped as a :class:`Factor`.
+
+    preconditioner: "amg" (:func:`multigrid` with ``near_null`` (n, m); needs pyamg: without
+    it block Jacobi is used, with a SolverFallbackWarning), "block-jacobi" (the inverse
+    diagonal blocks of the ``groups`` (n,), e.g. the grain of each unknown), or "auto" (AMG
+    when pyamg is installed and ``near_null`` is given, else block Jacobi, silently).
+    ``tolerance`` is the relative residual of each solve (``factor.tolerance``, may be
+    changed later; ``factor.solve(b, tolerance)`` for one call).  For matrices too large to
+    factorize.  CG does not certify positive definiteness (it raises only if it meets a
+    non-positive direction): use the stability analysis for that.  If it does and
+    ``fallback_shift`` (n,) is given, the solves from then on are on ``a + diag(fallback_shift)``
+    (``factor.shift`` = its largest entry; the caller refines against ``a``), as the direct
+    path does for rolling mechanisms.  ``factor.stats`` holds the setup CPU time, the
+    iterations of each solve and the multigrid level sizes.
+    """
+    import time
+
+    if preconditioner not in PRECONDITIONERS:
+        raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
+    a = sp.csr_matrix(a, dtype=float)
+    use_amg = preconditioner in ("auto", "amg") and near_null is not None and _pyamg is not None
+    if preconditioner == "amg" and not use_amg:
+        warnings.warn("algebraic multigrid asked for but " + ("pyamg is not installed" if _pyamg is None else
+                      "no near-null space was given") + ": conjugate gradients use block Jacobi, which needs "
+                      "several times more iterations; pip install pyamg", SolverFallbackWarning, stacklevel=2)
+    t0 = time.process_time()
+    if use_amg:
+        m = multigrid(a, near_null, groups)
+        name, nnz = "amg", m.nnz
+    else:
+        m = block_jacobi(a, groups)
+        name, nnz = "block-jacobi", int(m.nnz)
+    stats = {"iterations": [], "setup_cpu_s": time.process_time() - t0,
+             "levels": m.sizes if use_amg else [a.shape[0]]}
+
+    op = {"a": a}
+
+    def solve(b, tol=None):
         b2 = np.asarray(b, dtype=float).reshape(b.shape[0], -1)
-        x, its = pcg(a, b2, m, tolerance, max_iterations)
+        tol = f.tolerance if tol is None else tol
+        try:
+            x, its = pcg(op["a"], b2, m, tol, max_iterations)
+        except IndefiniteStiffnessError:
+            if fallback_shift is None or f.shift:
+                raise
+            # a (rolling) mechanism made the symmetric part semi-definite, rounding made it
+            # indefinite: shift it, as the direct path does (the preconditioner still fits)
+            op["a"] = (a + sp.diags(np.asarray(fallback_shift, dtype=float))).tocsr()
+            f.shift = float(np.max(fallback_shift))
+            x, its = pcg(op["a"], b2, m, tol, max_iterations)
         stats["iterations"].append(its)
         return x.reshape(b.shape)
 
-    f = Factor(a.shape[0], "cg", "block-jacobi", int(m.nnz), solve)
+    f = Factor(a.shape[0], "cg", name, nnz, solve)
     f.stats = stats
     f.tolerance = tolerance
+    f.preconditioner = m
+    f.shift = 0.0
     return f
 
 
@@ -255,4 +610,6 @@ def backend_versions() -> dict:
             out["scikit-sparse"] = version("scikit-sparse")
         except Exception:  # pragma: no cover
             out["scikit-sparse"] = "unknown"
+    if _pyamg is not None:
+        out["pyamg"] = getattr(_pyamg, "__version__", "unknown")
     return out

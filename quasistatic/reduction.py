@@ -33,7 +33,7 @@ from .assembly import StiffnessSystem
 from .backbone import backbone_contacts, rattlers as find_rattlers
 from .contacts import Contacts
 from .errors import ConvergenceError, IndefiniteStiffnessError, SingularStiffnessError
-from .linalg import Factor, factorize, iterative
+from .linalg import Factor, amg_available, factorize, iterative
 from .packing import Packing
 
 
@@ -155,7 +155,9 @@ class ReducedSolver:
         y = self.factor.solve(b)
         self.iterations = 0
         self.residual = 0.0
-        if self.symmetric:
+        # an iterative factor may have shifted a mechanism during this solve: refine then too
+        self.shift = max(self.shift, float(getattr(self.factor, "shift", 0.0)))
+        if self.symmetric and self.shift == 0.0:
             return q @ y
         bnorm = np.linalg.norm(b, axis=0) if scale is None else np.asarray(scale, dtype=float)
         bnorm = np.where(bnorm > 0, bnorm, 1.0)
@@ -166,12 +168,24 @@ class ReducedSolver:
             history.append(rel)
             if rel <= self.tolerance or (len(history) > 3 and rel > 0.5 * history[-4] and rel <= self.accept):
                 break  # converged, or stagnated at the rounding floor
-            y = y + self.factor.solve(r)
+            y = y + self.factor.solve(r, self._step_tolerance(r, bnorm))
             self.iterations = it
         self.residual = history[-1]
         if self.residual > self.accept:
             y = self._gmres(b, y)
         return q @ y
+
+    def _step_tolerance(self, r, bnorm):
+        """Relative accuracy a refinement step needs from an iterative factor (None: direct).
+
+        The step δ (K_s δ = r to relative residual ε) leaves the residual ε‖r‖ + ‖(K − K_s) δ‖:
+        ε = 0.3 × target × scale / ‖r‖ keeps the first term well below the target, so a step
+        on a small residual costs a few iterations instead of a full solve."""
+        inner = getattr(self.factor, "tolerance", None)
+        if inner is None or self.factor.method != "cg":
+            return None
+        rn = np.linalg.norm(r, axis=0)
+        return np.clip(0.3 * self.tolerance * bnorm / np.where(rn > 0, rn, 1.0), inner, 0.5)
 
     def _gmres(self, b, y0):
         """Fallback when refinement stalls: GMRES preconditioned by the symmetric factor."""
@@ -188,15 +202,43 @@ class ReducedSolver:
         return out
 
 
-#: Reduced size above which method="auto" switches from CHOLMOD to block-Jacobi CG (about
-#: 5000 grains).  The factor's cost grows as N^1.8 and CHOLMOD's 32-bit build stops near
-#: 80 000 grains, CG's as N^1.3: at N = 4000 CG takes 1.9 CPU s against 4.3, at 16 000
-#: 12 s against 72, at 1e5 121 s (benchmarks/results/core_scaling.md, solvers.md).  Below
-#: it the direct factorization is kept because it also certifies positive definiteness.
-ITERATIVE_ABOVE = 30_000
+#: Reduced size above which method="auto" switches from CHOLMOD to AMG-preconditioned CG
+#: (pyamg installed), and above which it switches to block-Jacobi CG (without pyamg).  The
+#: factor's cost grows as N^1.8 and CHOLMOD's 32-bit build stops near 80 000 grains;
+#: multigrid CG takes a number of iterations independent of N.  Measured on the benchmark
+#: packings, dense and near jamming (benchmarks/results/solvers.md).  Below the threshold the
+#: direct factorization is kept: it is exact and certifies positive definiteness.
+AMG_ABOVE = 12_000
+JACOBI_ABOVE = 30_000
 
-#: Relative residual of the iterative solves (moduli converge about as its square).
-ITERATIVE_TOLERANCE = 1e-8
+#: Relative residual of the iterative solves: B and G then agree with the direct solution to
+#: better than 1e-6 relative on every benchmark packing, near jamming included
+#: (benchmarks/results/solvers.md).  The error is not purely quadratic in the residual
+#: (prestress makes the stress coupling differ from Ξᵀ, which brings a first-order term).
+ITERATIVE_TOLERANCE = 1e-6
+
+#: Methods of :func:`reduced_solver`: direct ("cholmod", "splu"), conjugate gradients with
+#: the best preconditioner available ("cg": AMG with pyamg, else block Jacobi) or a given one.
+METHODS = ("auto", "cholmod", "splu", "cg", "cg-amg", "cg-jacobi")
+_PRECONDITIONER = {"cg": "auto", "cg-amg": "amg", "cg-jacobi": "block-jacobi"}
+
+
+def iterative_above() -> int:
+    """Reduced size above which method="auto" is iterative (depends on whether pyamg is installed)."""
+    return AMG_ABOVE if amg_available() else JACOBI_ABOVE
+
+
+def near_null_space(reduction: Reduction) -> np.ndarray:
+    """(nred, 3): the three rigid translations of all grains in the reduced unknowns.
+
+    Columns Qᵀ t_k (Q has unit entries on translations and orthonormal blocks on the
+    two-contact grains, so this is the projection of t_k on the reduced space): the motions
+    of lowest energy that the multigrid coarse spaces must represent."""
+    p = reduction.dofs_per_particle
+    t = np.zeros((reduction.Q.shape[0], 3))
+    for k in range(3):
+        t[k::p, k] = 1.0
+    return np.asarray(reduction.Q.T @ t)
 
 
 def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str = "auto",
@@ -204,6 +246,8 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
                    tolerance: float = ITERATIVE_TOLERANCE) -> ReducedSolver:
     """Factorize the reduced stiffness matrix; typed errors name the grain of a failed pivot.
 
+    method: one of METHODS; "auto" factorizes up to :func:`iterative_above` reduced unknowns
+    and uses CG above (``tolerance``: relative residual of the iterative solves).
     If the plain factorization meets a zero pivot and the grains can rotate, the matrix is
     factorized again with a tiny shift on the rotational unknowns only (``MECHANISM_SHIFT``
     times the mean diagonal).  This handles rolling mechanisms — joint rotations that
@@ -214,16 +258,23 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
     that does couple to strain) fails to converge and raises.  Translational floppy modes
     and negative directions are never shifted: they raise.
     """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     q = reduction.Q
     kr = (q.T @ system.K @ q).tocsr()
     asym = kr - kr.T
     symmetric = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
     ks = kr if symmetric else 0.5 * (kr + kr.T)
-    if method == "cg" or (method == "auto" and kr.shape[0] > ITERATIVE_ABOVE):
-        factor = iterative(ks, reduction.particle_of_column(), tolerance=tolerance)
-        solver = ReducedSolver(reduction, kr, factor, symmetric, tolerance=max(1e-12, 10 * tolerance))
-        solver.accept = max(ACCEPT, 100 * tolerance)
-        return solver
+    if method == "auto":
+        method = "cg" if kr.shape[0] > iterative_above() else "auto"
+    if method in _PRECONDITIONER:
+        shift = None
+        if reduction.dofs_per_particle == 6 and packing is not None:
+            shift = MECHANISM_SHIFT * float(np.mean(ks.diagonal())) * _rotation_weight(reduction, packing)
+        factor = iterative(ks, reduction.particle_of_column(), tolerance=tolerance,
+                           preconditioner=_PRECONDITIONER[method], near_null=near_null_space(reduction),
+                           fallback_shift=shift)
+        return iterative_solver(reduction, kr, factor, symmetric, tolerance)
     try:
         factor = factorize(ks, method=method, ordering=ordering)
         shifted = 0.0
@@ -247,6 +298,17 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
 
 #: Relative residual accepted when refinement stagnates at the rounding floor.
 ACCEPT = 1e-9
+
+
+def iterative_solver(reduction: Reduction, kr, factor: Factor, symmetric: bool, tolerance: float) -> ReducedSolver:
+    """A ReducedSolver around an iterative ``factor`` (inner relative residual ``tolerance``).
+
+    The refinement for the non-symmetric part (or a mechanism shift) stops at the same
+    relative residual ``tolerance`` of the full non-symmetric system (each step solves just
+    accurately enough, ReducedSolver._step_tolerance), and accepts 10 × that on stagnation."""
+    solver = ReducedSolver(reduction, kr, factor, symmetric, tolerance=max(1e-12, tolerance))
+    solver.accept = max(ACCEPT, 10 * tolerance)
+    return solver
 
 #: Relative shift on rotational unknowns used to factorize matrices with rolling mechanisms.
 MECHANISM_SHIFT = 1e-8

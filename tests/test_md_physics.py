@@ -260,3 +260,140 @@ def test_unloading_returns_no_more_energy_than_stored():
     # trapezoid errors O(dt²); compare to the stored tangential energy
     assert work > 0
     assert work == pytest.approx(stored_t * (1 - k2 / k1), rel=0.05)
+
+
+# ------------------------------------------------------------------ the force kernel against a reference
+def reference_forces(e, update, zeta):
+    """The contact law of docs/md.md written plainly with numpy, pair by pair (no blocks,
+    no merged divisions, no selects): forces, torques, new springs and the sums of ``out``."""
+    law, mu, dt = e.law, e.law.mu, e.dt
+    npair = e.npair
+    F, T = np.zeros_like(e.F), np.zeros_like(e.T)
+    ft, nold, hold = e.ft[:npair].copy(), e.nold[:npair].copy(), e.hold[:npair].copy()
+    sig, mod, bm, eel, nc, sfn, hmax = np.zeros((3, 3)), np.zeros(3), 0.0, 0.0, 0, 0.0, 0.0
+    for p in range(npair):
+        i, j = e.pi[p], e.pj[p]
+        lv = e.H @ (e.s[j] + e.pk[p] - e.s[i])
+        d = np.linalg.norm(lv)
+        ri, rj = e.radii[i], e.radii[j]
+        if d >= ri + rj:
+            if update:
+                ft[p], hold[p] = 0.0, 0.0
+            continue
+        n = lv / d
+        h = ri + rj - d
+        rs = ri * rj / (ri + rj)
+        fne, kn, kt = float(law.normal_force(h, rs)), float(law.normal_stiffness(h, rs)), float(law.tangential_stiffness(h, rs))
+        li, lj = ri - h / 2, rj - h / 2
+        live = update and hold[p] > 0
+        mid = (nold[p] + n) / 2 if live else n
+        vrel = e.L @ lv + e.v[j] - e.v[i] - np.cross(li * e.w[i] + lj * e.w[j], mid)
+        vn = vrel @ n
+        ms = e.mass[i] * e.mass[j] / (e.mass[i] + e.mass[j])
+        fn = fne - zeta * 2 * math.sqrt(ms * kn) * vn
+        t = ft[p].copy()
+        if update:
+            if live and np.linalg.norm(t) > 0:
+                q = nold[p]
+                k, c = np.cross(q, n), q @ n
+                r = c * t + np.cross(k, t) + k * (k @ t) / (1 + c)  # Rodrigues: n_old -> n
+                r = r + 0.5 * dt * ((e.w[i] + e.w[j]) @ n) * np.cross(n, r)  # mean spin about n
+                r = r - (r @ n) * n
+                scale = np.linalg.norm(t) / np.linalg.norm(r)
+                if h < hold[p]:
+                    scale *= math.sqrt(h / hold[p])  # K_T(h)/K_T(h_old)
+                t = r * scale
+            elif not live:
+                t = np.zeros(3)
+            t = t - kt * dt * (vrel - vn * n)
+            if np.linalg.norm(t) > mu * fne:
+                t *= mu * fne / np.linalg.norm(t)
+            ft[p], nold[p], hold[p] = t, n, h
+        f = fn * n + t
+        F[j] += f
+        F[i] -= f
+        T[i] -= li * np.cross(n, t)
+        T[j] -= lj * np.cross(n, t)
+        sig += np.outer(f, lv)
+        mod += kn * (n * lv) ** 2
+        bm += kn * d * d
+        eel += 0.4 * fne * h + 0.5 * (t @ t) / kt
+        nc += 1
+        sfn += fne
+        hmax = max(hmax, h)
+    out = np.concatenate([sig.ravel(), mod, [bm, eel, nc, sfn, hmax]])
+    return F, T, ft, nold, hold, out
+
+
+def sheared_dense_state(n=150, seed=7):
+    """A frictional gas squeezed by 12 % (many overlaps, some deep), with random velocities
+    and spins, run 30 steps under pressure control: springs loaded, some sliding at the
+    Coulomb bound, some unloading, some contacts new — every branch of the law in use."""
+    law = HertzMindlin(70e9, 0.3, 0.3)
+    e = gas(n=n, phi=0.32, seed=seed, law=law, zeta=0.3, vscale=0.3)
+    e.scale_positions(0.88)
+    e.set_dt(5e-9)
+    e.set_pressure_control(1e7, 1e-4, 50.0)
+    e.run(30)
+    return e
+
+
+@pytest.mark.parametrize("update", [1, 0])
+def test_force_kernel_matches_reference(update):
+    """The blocked, vectorised kernel = the plain formulas, to round-off.
+
+    The kernel merges three divisions into one, computes the Rodrigues rotation scaled by
+    (1 + c) and the rescaling under one root, and sums in another order: each contact force
+    differs from the reference by a few ulps, so a grain's net force (≤ 12 contacts) by
+    ≲ 1e-14 of the largest contact force; tolerance 1e-11 of it.  A missing or wrong term
+    (e.g. the spin transport, relative size ω dt ≈ 1e-5 here) would be far above."""
+    e = sheared_dense_state()
+    zeta = e.zeta if update else 0.0
+    F, T, ft, nold, hold, out = reference_forces(e, update, zeta)
+    m = e.hold[:e.npair] > 0
+    assert m.sum() > 100 and (np.linalg.norm(e.ft[:e.npair][m], axis=1) > 0).all()
+    rs = 0.5 * R
+    sliding = np.linalg.norm(ft[m], axis=1) >= (1 - 1e-9) * 0.3 * e.law.normal_force(hold[m], rs)
+    if update:
+        assert sliding.any() and not sliding.all()  # both sticking and sliding contacts
+        assert (hold[m] < e.hold[:e.npair][m]).any()  # and some unloading ones
+    kF, kT, kcnt, kout = np.zeros_like(e.F), np.zeros_like(e.T), np.zeros_like(e.cnt), e.out.copy()
+    kft, knold, khold = e.ft.copy(), e.nold.copy(), e.hold.copy()
+    K.compute_forces(e.s, e.v, e.w, e.radii, e.mass, e.H, e.L, e.pi, e.pj, e.pk, kft, knold, khold, e.npair,
+                     e.ipar[K.I_LAW], e.par[K.P_C1], e.par[K.P_C2], e.par[K.P_C3], e.par[K.P_MU], zeta, e.dt,
+                     update, kF, kT, kcnt, kout)
+    fscale = np.abs(out[15]) / out[14] * 10  # ~ the largest contact force
+    np.testing.assert_allclose(kF, F, rtol=0, atol=1e-11 * fscale)
+    np.testing.assert_allclose(kT, T, rtol=0, atol=1e-11 * fscale * R)
+    np.testing.assert_allclose(kft[:e.npair], ft, rtol=0, atol=1e-11 * fscale)
+    np.testing.assert_allclose(khold[:e.npair], hold, rtol=1e-11, atol=0)
+    if update:
+        np.testing.assert_allclose(knold[:e.npair][m], nold[m], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(kout[:17], out, rtol=1e-11, atol=1e-11 * np.abs(out[:9]).max())
+    assert kcnt.sum() == 2 * out[14]
+
+
+def test_run_does_not_depend_on_how_it_is_cut():
+    """Every step runs the same loop (the last step of a call only adds the contact counts):
+    run(40) and four run(10) give the same bits."""
+    a, b = sheared_dense_state(n=80), sheared_dense_state(n=80)
+    a.run(40)
+    for _ in range(4):
+        b.run(10)
+    for name in ("s", "v", "w", "F", "T", "H", "ft", "hold", "out"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_pair_list_puts_contacts_first():
+    """After a rebuild the contacts lead the pair list (the force loop's branch is then
+    predictable), and the list holds the same pairs as the cell-list search."""
+    e = sheared_dense_state(n=120)
+    e.rebuild()
+    m = e.contact_mask()
+    nc = int(m.sum())
+    assert 0 < nc < e.npair and m[:nc].all() and not m[nc:].any()
+    pi, pj, pk = np.zeros(e.cap, np.int64), np.zeros(e.cap, np.int64), np.zeros((e.cap, 3), np.int64)
+    npair = K.build_pairs(e.s, e.radii, e.H, e.skin, e._ncell(), pi, pj, pk)
+    assert npair == e.npair
+    mine = {(a, b, *k) for a, b, k in zip(e.pi[:npair], e.pj[:npair], map(tuple, e.pk[:npair]))}
+    assert mine == {(a, b, *k) for a, b, k in zip(pi[:npair], pj[:npair], map(tuple, pk[:npair]))}

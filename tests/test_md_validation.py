@@ -28,7 +28,7 @@ def states():
     if study:
         from quasistatic.io import load_series
 
-        return {(s, k): load_series(Path(study) / f"{s}_seed{k}.h5")[0] for s in "ABCD" for k in (1, 2)}
+        return {(s, k): load_series(Path(study) / f"{s}_seed{k}.h5")[0][0] for s in "ABCD" for k in (1, 2)}
     from quasistatic.md import prepare_state
 
     return {(s, seed): prepare_state(s, n=4000, pressure=1e4, seed=seed, progress=False)

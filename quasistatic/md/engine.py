@@ -30,6 +30,12 @@ def law_constants(law: Law) -> tuple[int, float, float, float]:
     raise InputError(f"md: unsupported contact law {type(law).__name__}")
 
 
+def _times_matrix(x, m):
+    """x (n, 3) @ m.T for a 3 × 3 matrix, without BLAS: for long arrays a threaded BLAS call
+    on a loaded machine costs far more CPU than this loop-free sum."""
+    return x[:, :1] * m[:, 0] + x[:, 1:2] * m[:, 1] + x[:, 2:] * m[:, 2]
+
+
 class _Pairs:
     """Duck-typed (i, j) contact list for quasistatic.backbone.rattlers."""
 
@@ -95,7 +101,7 @@ class Engine:
         self.H = np.array(box.matrix, dtype=float)
         self.Hinv = np.linalg.inv(self.H)
         self.L = np.zeros((3, 3))
-        self.s = np.ascontiguousarray(pos @ self.Hinv.T)
+        self.s = np.ascontiguousarray(_times_matrix(pos, self.Hinv))
         self.v = np.zeros((n, 3))
         self.w = np.zeros((n, 3))
         self.F = np.zeros((n, 3))
@@ -279,6 +285,7 @@ class Engine:
             if npair >= 0:
                 break
             self.cap *= 2
+        K.contacts_first(self.s, self.radii, self.H, pi, pj, pk, npair)  # predictable branch in the force loop
         ft = np.zeros((self.cap, 3))
         nold = np.zeros((self.cap, 3))
         hold = np.zeros(self.cap)
@@ -323,7 +330,7 @@ class Engine:
         i[flip], j[flip] = j[flip], i[flip].copy()
         k[flip] = -k[flip]
         t[flip] = -t[flip]
-        l = (self.s[j] - self.s[i] + k) @ self.H.T
+        l = _times_matrix(self.s[j] - self.s[i] + k, self.H)
         d = np.linalg.norm(l, axis=1)
         h = self.radii[i] + self.radii[j] - d
         nrm = l / d[:, None]
@@ -375,11 +382,9 @@ class Engine:
     # ------------------------------------------------------------------ measurements
     def contact_mask(self) -> np.ndarray:
         """Boolean mask over the pair list: pairs overlapping now."""
-        npair = self.npair
-        i, j, k = self.pi[:npair], self.pj[:npair], self.pk[:npair]
-        l = (self.s[j] - self.s[i] + k) @ self.H.T
-        d = np.sqrt(np.einsum("ij,ij->i", l, l))
-        return d < self.radii[i] + self.radii[j]
+        flag = np.empty(self.npair, bool)
+        K.touching(self.s, self.radii, self.H, self.pi, self.pj, self.pk, self.npair, flag)
+        return flag
 
     def check(self, frictionless: bool | None = None) -> Check:
         """Static equilibrium measures (elastic forces, springs unchanged, no damping).
@@ -424,7 +429,7 @@ class Engine:
         i = self.pi[:self.npair][mask]
         j = self.pj[:self.npair][mask]
         k = self.pk[:self.npair][mask]
-        l = (self.s[j] - self.s[i] + k) @ self.H.T
+        l = _times_matrix(self.s[j] - self.s[i] + k, self.H)
         d = np.linalg.norm(l, axis=1)
         h = self.radii[i] + self.radii[j] - d
         rs = self.radii[i] * self.radii[j] / (self.radii[i] + self.radii[j])
@@ -441,7 +446,7 @@ class Engine:
     def positions(self) -> np.ndarray:
         """Cartesian positions (N, 3) in the original grain order, m."""
         pos = np.empty((self.n, 3))
-        pos[self.order] = self.s @ self.H.T
+        pos[self.order] = _times_matrix(self.s, self.H)
         return pos
 
     def to_packing(self, material: Material | None = None, metadata: dict | None = None) -> Packing:

@@ -1,0 +1,577 @@
+"""CPU time of a compaction to the equilibrium tolerance: LAMMPS against quasistatic.md.
+
+Usage:
+    .venv/bin/python benchmarks/md_lammps_compaction.py --n 1000 --states D,A [--ours] [--seed 1]
+        [--max-steps 3000000] [--tangential-damping 0] [--lmp lmp] [--out benchmarks/results/md_lammps_compaction]
+    .venv/bin/python benchmarks/md_lammps_compaction.py --report      # rebuild the table from the recorded runs
+
+Same system on both sides: N glass beads (quasistatic.packing.Material.glass(): E = 70 GPa,
+ν = 0.3, ρ_s = 2500 kg/m³, d = 1 mm), the same initial granular gas as prepare_state (the
+random_gas of the seed's gas stream, Φ = 0.30, with the same random velocities of r.m.s.
+speed 0.3 d/τ_i), target P* = 10 kPa.  State D: μ0 = μ = 0.3 throughout; state A: the
+frictionless assembly (μ = 0; the final switch to μ = 0.3 leaves an equilibrated frictionless
+state in equilibrium, as in prepare_state).
+
+LAMMPS side (29 Sep 2021, GRANULAR package, one process, OMP_NUM_THREADS=1), a
+straightforward stress-controlled compaction written to match our settings:
+
+* ``pair_style granular``, ``hertz/material E e ν``, tangential ``mindlin_rescale/force NULL 0 μ``
+  (incremental Mindlin force, rescaled on unloading by a/a_old: our rule; no tangential
+  damping, as ours; ``--tangential-damping X`` adds LAMMPS's tangential damping X × the normal
+  one, which a plain-MD relaxation of a frictional packing needs: ours has FIRE instead) or
+  ``linear_nohistory 0 0`` when μ = 0; ``damping tsuji``: LAMMPS's
+  η = α √(m* k a) with k a = (4/3) E* a the secant stiffness equals our 2ζ √(m* K_N),
+  K_N = 2E* a, for α = 2ζ √(3/2); the "restitution" argument e is the root of LAMMPS's
+  polynomial α(e) (negative for ζ = 0.98: α beyond its value at e = 0);
+* ``fix nve/sphere``; time step 0.04 τ_c at the 10 kPa overlap (τ_c = π √(m*/K_N), m* = m/2),
+  skin 0.15 d, neighbour check every step;
+* the cell: our isotropic controller, written as a loop of ``run 50`` chunks (an input-script
+  ``label``/``jump`` loop) with ``fix deform ... variable`` setting L ← L (1 + r dt) every step;
+  r = (P − P*)/(3 B τ) from the stress at the start of the chunk (kinetic part included, as
+  ours), clamped to our rate caps (I = 0.05 while Φ < 0.5, then 1e-3; the cap is also the
+  rate when B = 0, and while P < far_pressure P* as in ours); B the affine modulus, τ = ours
+  floored like ours at twice the
+  sound-crossing time at B; no other damping (LAMMPS has no FIRE for a history-dependent pair
+  style); the compaction ends (logged) when |P/P* − 1| < 0.02 and E_kin/E_el < 1e-2 (our
+  compact stop), the run when every criterion below holds, checked every chunk;
+* criteria evaluated by LAMMPS: max |ΣF| and |ΣΓ| over grains with ≥ 2 contacts < 1e-4 ⟨F_N⟩
+  (and ⟨F_N⟩⟨d⟩), |P/P* − 1| < 1e-4 (contact virial), kinetic energy of those grains < 1e-8 of
+  (2/5) N_c k h̄^{5/2} (the Hertz energy at the mean overlap h̄, a lower bound of the stored
+  energy: stricter than ours); the controller's affine modulus is N_c K_N(h̄) d²/(9V), ours
+  Σ K_N l²/(9V) (equal spheres only).
+
+The final LAMMPS state (``dump custom`` + ``dump local`` of the pair forces, full precision)
+is read with ``loaders.read(..., forces=...)`` and checked by quasistatic's own
+``equilibrium.equilibrium_report``; Φ and z* are computed by quasistatic.  CPU seconds: the
+LAMMPS process (getrusage of the child: setup included), ours prepare_state's process
+time (``--ours``).  Writes JSON and Markdown (with the LAMMPS input, machine, versions, load
+average) to ``--out``.{json,md}; runs are appended to ``--out``_runs.jsonl and the table is
+rebuilt from all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+PRESSURE = 1e4
+CHUNK = 50  # steps between updates of the strain rate and checks of the criteria
+DIAMETER = 1e-3
+
+LOGS = Path(os.environ.get("QS_BENCH_CACHE", HERE / ".cache")) / "lammps_compaction"
+THERMO = ("step", "cpu", "P", "Ptot", "phi", "Baff", "rate", "Fres", "Tres", "Kin", "loose", "done")
+
+
+def thermo_history(text: str) -> np.ndarray:
+    """Rows (k, 12) of the thermo lines (columns THERMO) of a compaction log."""
+    rows = []
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) == len(THERMO) and parts[0].isdigit():
+            try:
+                rows.append([float(x) for x in parts])
+            except ValueError:
+                continue
+    return np.array(rows).reshape(-1, len(THERMO))
+
+
+def static_step(text: str, criteria: dict, pressure: float = PRESSURE):
+    """First step from which force, torque and pressure criteria hold at every later check
+    (the kinetic one aside), with the kinetic ratio then; (None, None) if never."""
+    h = thermo_history(text)
+    if not len(h):
+        return None, None
+    ok = ((h[:, 7] < criteria["force"]) & (h[:, 8] < criteria["torque"])
+          & (np.abs(h[:, 2] / pressure - 1.0) < criteria["pressure"]))
+    bad = np.nonzero(~ok)[0]
+    first = 0 if not len(bad) else bad[-1] + 1
+    if first >= len(h):
+        return None, None
+    return int(h[first, 0]), float(h[first, 9])
+
+
+# LAMMPS's restitution → Tsuji coefficient polynomial (pair granular, damping tsuji)
+_TSUJI = (1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)
+
+
+def tsuji_alpha(e: float) -> float:
+    return sum(c * e**k for k, c in enumerate(_TSUJI))
+
+
+def tsuji_restitution(alpha: float) -> float:
+    """The e for which LAMMPS's polynomial gives ``alpha`` (bisection on [-1, 1], decreasing)."""
+    lo, hi = -1.0, 1.0
+    if not tsuji_alpha(hi) <= alpha <= tsuji_alpha(lo):
+        raise ValueError(f"tsuji coefficient {alpha} outside the polynomial's range on [-1, 1]")
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if tsuji_alpha(mid) > alpha:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+# ------------------------------------------------------------------ the common start
+def initial_gas(n: int, seed: int, mu: float, pressure: float = PRESSURE):
+    """The gas and velocities prepare_state starts from: (Packing, velocities (n, 3) m/s, Settings)."""
+    from quasistatic.md import Settings, random_gas
+    from quasistatic.packing import Material
+
+    s = Settings()
+    material = Material.glass()
+    law = material.law.with_friction(mu)
+    rng_gas, _ = (np.random.default_rng(x) for x in np.random.SeedSequence(seed).spawn(2))
+    gas = random_gas(n, s.phi_gas, DIAMETER, rng_gas, material.density, law)
+    m = material.density * math.pi / 6.0 * DIAMETER**3
+    ti = math.sqrt(m / (pressure * DIAMETER))
+    v = rng_gas.normal(size=(n, 3))
+    v -= v.mean(axis=0)
+    v *= s.gas_speed * DIAMETER / ti / math.sqrt(np.mean(np.sum(v * v, axis=1)))
+    return gas, v, s
+
+
+def write_data(path: Path, gas, v) -> None:
+    """LAMMPS data file of ``gas`` (loaders' writer) plus a Velocities section."""
+    import loaders
+
+    loaders.write(path, gas, format="lammps_data")
+    with open(path, "a") as f:
+        f.write("\nVelocities\n\n")
+        for k, (a, b, c) in enumerate(v):
+            f.write(f"{k + 1} {float(a)!r} {float(b)!r} {float(c)!r} 0 0 0\n")
+
+
+# ------------------------------------------------------------------ LAMMPS input
+def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_damping: float = 0.0) -> dict:
+    """Every number of the LAMMPS input, from our Settings and the glass law."""
+    from quasistatic.md import Settings
+    from quasistatic.packing import Material
+
+    s = Settings()
+    law = Material.glass().law
+    rho_s = Material.glass().density
+    mu = 0.3 if state == "D" else 0.0
+    frictionless = mu == 0.0
+    zeta = s.zeta if frictionless else s.zeta_frictional
+    tau = s.tau if frictionless else s.tau_frictional
+    d = DIAMETER
+    m = rho_s * math.pi / 6.0 * d**3
+    ti = math.sqrt(m / (pressure * d))
+    estar = law.e_star
+    rs = 0.25 * d
+    kh = 4.0 / 3.0 * estar * math.sqrt(rs)  # F = kh h^{3/2}
+    h_pd2 = (pressure * d * d / kh) ** (2.0 / 3.0)
+    kn = 2.0 * estar * math.sqrt(rs * h_pd2)
+    dt = s.dt_fraction * math.pi * math.sqrt(0.5 * m / kn)
+    # affine bulk modulus at P* (controller gain): B = Σ K_N L² / (9V), K_N = (3/2) F/h, at the
+    # mean force F̄ = π P d² / (Φ z) with the typical Φ, z of the state
+    phi, z = (0.636, 6.07) if frictionless else (0.59, 4.6)
+    fbar = math.pi * pressure * d * d / (phi * z)
+    hbar = (fbar / kh) ** (2.0 / 3.0)
+    vol = n * math.pi / 6.0 * d**3 / phi
+    bmod = (n * z / 2.0) * 1.5 * fbar / hbar * d * d / (9.0 * vol)
+    side = vol ** (1.0 / 3.0)
+    tau_floor = 2.0 * side * math.sqrt(phi * rho_s / bmod)
+    alpha = 2.0 * zeta * math.sqrt(1.5)
+    return {"state": state, "mu": mu, "zeta": zeta, "tangential_damping": float(tangential_damping), "tsuji_alpha": alpha, "tsuji_e": tsuji_restitution(alpha),
+            "E": law.E, "nu": law.nu, "density": rho_s, "d": d, "mass": m, "inertial_time": ti, "dt": dt,
+            "skin": s.skin * d, "rate_gas": s.inertia_gas / ti, "rate_dense": s.inertia / ti,
+            "phi_gas": s.phi_gas, "phi_dense": s.phi_dense,
+            # at the cap while P < far_pressure P* (Settings.far_pressure; 0 in versions without it)
+            "far_pressure": float(getattr(s, "far_pressure", 0.0)),
+            "pdamp": max(tau * ti, tau_floor), "tau_set": tau * ti, "tau_floor": tau_floor, "bmod": bmod,
+            "hertz_k": kh, "estar": estar, "pressure": pressure, "criteria": {"force": s.criteria.force, "torque": s.criteria.torque,
+                                                              "pressure": s.criteria.pressure,
+                                                              "kinetic": s.criteria.kinetic}}
+
+
+def lammps_input(p: dict, data: str, max_steps: int) -> str:
+    """The LAMMPS input of one compaction (paths relative to the run folder)."""
+    c = p["criteria"]
+    if p["mu"] > 0:
+        tang = f"tangential mindlin_rescale/force NULL {p['tangential_damping']!r} {p['mu']!r}"
+    else:
+        tang = "tangential linear_nohistory 0.0 0.0"
+    chunk = CHUNK
+    n_chunks = max_steps // chunk
+    return f"""# compaction of a granular gas to P* = {p['pressure']:g} Pa and static equilibrium (state {p['state']})
+# written by benchmarks/md_lammps_compaction.py
+units si
+atom_style sphere
+boundary p p p
+newton on
+comm_modify vel yes
+read_data {data}
+pair_style granular
+pair_coeff * * hertz/material {p['E']!r} {p['tsuji_e']!r} {p['nu']!r} {tang} damping tsuji
+neighbor {p['skin']!r} bin
+neigh_modify delay 0 every 1 check yes
+fix nve all nve/sphere
+timestep {p['dt']!r}
+
+variable Pt equal {p['pressure']!r}
+compute p all pressure NULL virial
+variable P equal c_p
+variable phi equal (count(all)*PI/6*{p['d']!r}^3)/vol
+compute cnt all contact/atom
+compute ids all property/local patom1 patom2 cutoff radius
+compute fn all pair/local force cutoff radius
+compute ft all pair/local p1 p2 p3 cutoff radius
+compute del all pair/local p10 p11 p12 cutoff radius
+# mean normal force as sum / count: the average of an empty list (a gas) is NaN
+compute fns all reduce sum c_fn
+compute nc all reduce sum c_cnt
+variable fnm equal abs(c_fns)/(0.5*c_nc+1e-300)  # damping can make a sum of few pairs negative
+# mean overlap of the touching pairs (equal spheres): the affine modulus and the stored energy come from
+# the geometry, as ours (the pair force includes the collisional damping)
+compute dl all pair/local dist cutoff radius
+compute dave all reduce ave c_dl
+variable hm equal ({p['d']!r}-c_dave)*(c_dave>0)
+compute tq all property/atom tqx tqy tqz
+compute om all property/atom omegax omegay omegaz
+compute rad all property/atom radius
+variable act atom c_cnt>=2
+variable fres atom v_act*sqrt(fx*fx+fy*fy+fz*fz)
+variable tres atom v_act*sqrt(c_tq[1]^2+c_tq[2]^2+c_tq[3]^2)
+variable kact atom v_act*0.5*mass*(vx*vx+vy*vy+vz*vz+0.4*c_rad*c_rad*(c_om[1]^2+c_om[2]^2+c_om[3]^2))
+compute res all reduce max v_fres v_tres
+compute kin all reduce sum v_kact
+variable Fres equal c_res[1]/(v_fnm+1e-300)
+variable Tres equal c_res[2]/(v_fnm*{p['d']!r}+1e-300)
+variable eel equal 0.4*(c_nc/2)*{p['hertz_k']!r}*v_hm^2.5
+variable Kin equal c_kin/(v_eel+1e-300)
+variable Perr equal abs(v_P/v_Pt-1)
+variable loose equal (v_Perr<0.02)&&(v_Kin<1e-2)
+variable done equal (v_Fres<{c['force']!r})&&(v_Tres<{c['torque']!r})&&(v_Perr<{c['pressure']!r})&&(v_Kin<{c['kinetic']!r})
+
+compute ptot all pressure thermo_temp
+variable Ptot equal c_ptot
+variable Baff equal (c_nc/2)*2*{p['estar']!r}*sqrt({0.25 * p['d']!r}*v_hm)*{p['d']!r}^2/(9*vol)
+variable tfl equal 2*vol^(1.0/3.0)*sqrt(mass(all)/vol/(v_Baff+1e-30))
+variable tau equal {p['tau_set']!r}*({p['tau_set']!r}>=v_tfl)+v_tfl*(v_tfl>{p['tau_set']!r})
+variable cap equal (v_phi<{p['phi_dense']!r})*{p['rate_gas']!r}+(v_phi>={p['phi_dense']!r})*{p['rate_dense']!r}
+variable r0 equal (v_Ptot-v_Pt)/(3*(v_Baff+1e-30)*v_tau)
+# with no load-bearing contact (B = 0) the clamp gives the cap, as in our controller
+variable rc equal v_r0*(abs(v_r0)<=v_cap)+v_cap*(v_r0>v_cap)-v_cap*(v_r0<-v_cap)
+variable far equal v_P<{p.get('far_pressure', 0.0) * p['pressure']!r}
+variable rate equal v_far*(-v_cap)+(1-v_far)*v_rc
+variable cflag equal 0
+
+thermo_style custom step cpu v_P v_Ptot v_phi v_Baff v_rate v_Fres v_Tres v_Kin v_loose v_done
+thermo {chunk}
+thermo_modify norm no flush yes
+run 0
+# cell: L <- L (1 + r dt) every step, r held for a chunk (set from the stress at its start)
+variable rnow equal ${{rate}}
+variable L0 equal $(lx)
+variable dL equal (lx-v_L0)+lx*v_rnow*dt
+variable vL equal lx*v_rnow
+fix def all deform 1 x variable v_dL v_vL y variable v_dL v_vL z variable v_dL v_vL remap x
+run 0  # full set-up with the fix (the chunks below skip it: fix deform's reference box is this one)
+variable k loop {n_chunks}
+label loop
+run {chunk} pre no post no
+variable rnow equal ${{rate}}
+if "${{cflag}} == 0 && ${{loose}} == 1" then "print 'COMPACTED step $(step)'" "variable cflag equal 1"
+if "${{done}} == 1" then "jump SELF finish"
+next k
+jump SELF loop
+label finish
+unfix def
+run 0
+print "FINAL step $(step) P $(v_P:%.10g) phi $(v_phi:%.10g) Fres $(v_Fres:%.4e) Tres $(v_Tres:%.4e) Kin $(v_Kin:%.4e) done $(v_done)"
+
+dump d1 all custom 1 final.dump id type radius mass x y z vx vy vz fx fy fz tqx tqy tqz
+dump_modify d1 format float %.17g
+dump d2 all local 1 final.local c_ids[1] c_ids[2] c_fn c_ft[1] c_ft[2] c_ft[3] c_del[1] c_del[2] c_del[3]
+dump_modify d2 format float %.17g
+run 0
+"""
+
+
+def run_lammps(state: str, n: int, seed: int, max_steps: int, lmp: str, keep: Path | None = None,
+               tangential_damping: float = 0.0) -> dict:
+    """One LAMMPS compaction: returns the record (times, stages, final state checked by quasistatic)."""
+    import loaders
+    from quasistatic.backbone import coordination_backbone, rattlers
+    from quasistatic.contacts import find_contacts
+    from quasistatic.equilibrium import equilibrium_report
+    from quasistatic.packing import Material
+
+    p = parameters(state, n, tangential_damping=tangential_damping)
+    gas, v, _ = initial_gas(n, seed, p["mu"])
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        write_data(tmp / "gas.data", gas, v)
+        text = lammps_input(p, "gas.data", max_steps)
+        (tmp / "in.compact").write_text(text)
+        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        load0 = os.getloadavg()[0]
+        proc = subprocess.run(["nice", "-n", "5", lmp, "-in", "in.compact", "-log", "log.lammps"], cwd=tmp,
+                              capture_output=True, text=True,
+                              env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})
+        wall = time.perf_counter() - t0
+        ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+        out = proc.stdout
+        LOGS.mkdir(parents=True, exist_ok=True)
+        (LOGS / f"log_{state}_N{n}_seed{seed}{'_td' if tangential_damping else ''}.lammps").write_text(out)
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
+            (keep / f"in.compact_{state}_N{n}").write_text(text)
+            (keep / f"log_{state}_N{n}.lammps").write_text(out)
+        if proc.returncode:
+            raise RuntimeError(f"LAMMPS failed ({proc.returncode}):\n{out[-3000:]}\n{proc.stderr[-3000:]}")
+        law = Material.glass().law  # μ = 0.3: the final law of both recipes
+        pack = loaders.read(tmp / "final.dump", forces=tmp / "final.local", law=law, density=p["density"])
+    # stages: the compaction ends when |P/P* − 1| < 0.02 and E_kin/E_el < 1e-2 (ours), then equilibration
+    cm = re.search(r"COMPACTED step (\d+)", out)
+    fin = re.search(r"FINAL step (\d+) P (\S+) phi (\S+) Fres (\S+) Tres (\S+) Kin (\S+) done (\S+)", out)
+    ver = re.search(r"LAMMPS \((.*)\)", out)
+    rep = equilibrium_report(pack)
+    c = find_contacts(pack)
+    ratt = rattlers(c, pack.n, False)
+    steps = int(fin.group(1))
+    compacted = int(cm.group(1)) if cm else None
+    stages = {"compact": {"steps": compacted}, "equilibrate": {"steps": steps - compacted if cm else None}}
+    sstep, skin = static_step(out, p["criteria"])
+    rec = {
+        "code": "lammps", "lammps": ver.group(1) if ver else "unknown", "state": state, "n": n, "seed": seed,
+        "cpu_s": cpu, "wall_s": wall, "steps": steps, "stages": stages,
+        # CPU split in proportion to the steps (the same work per step)
+        "cpu_s_by_stage": {k: cpu * s["steps"] / steps for k, s in stages.items() if s["steps"] is not None},
+        "us_per_particle_step_cpu": cpu / (steps * n) * 1e6 if steps else None,
+        "reached_lammps_criteria": fin.group(7) == "1",
+        # from then on the force, torque and pressure criteria held at every check
+        "static_criteria_step": sstep, "kinetic_ratio_at_static_step": skin,
+        "lammps_final": {"P": float(fin.group(2)), "phi": float(fin.group(3)), "force_residual": float(fin.group(4)),
+                         "torque_residual": float(fin.group(5)), "kinetic_ratio": float(fin.group(6))},
+        "check": {"force_residual": rep.force_residual, "torque_residual": rep.torque_residual,
+                  "pressure_Pa": rep.pressure, "pressure_error": rep.pressure / PRESSURE - 1.0,
+                  "is_equilibrium_1e-4": bool(rep.is_equilibrium(1e-4) and abs(rep.pressure / PRESSURE - 1) < 1e-4),
+                  "rattler_fraction": rep.rattler_fraction, "n_contacts": rep.n_contacts},
+        "phi": pack.packing_fraction, "z_backbone": coordination_backbone(c, ratt),
+        "parameters": p, "load_average_start": load0, "load_average_end": os.getloadavg()[0],
+    }
+    return rec
+
+
+def run_ours(state: str, n: int, seed: int) -> dict:
+    """prepare_state with the defaults: CPU seconds, steps, Φ, z*, independent check."""
+    from quasistatic.backbone import coordination_backbone, rattlers
+    from quasistatic.contacts import find_contacts
+    from quasistatic.equilibrium import equilibrium_report
+    from quasistatic.md import prepare_state
+
+    load0 = os.getloadavg()[0]
+    t0 = time.process_time()
+    pack, run = prepare_state(state, n=n, pressure=PRESSURE, seed=seed, progress=True, return_run=True)
+    cpu = time.process_time() - t0
+    log = run.log_arrays()
+    # milestones, to set beside a LAMMPS run that stopped early: first step at Φ ≥ x, end of the compaction
+    milestones = {f"phi_{x:g}": (int(log["step"][np.argmax(log["phi"] >= x)]) if (log["phi"] >= x).any() else None)
+                  for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6)}
+    milestones["compact_end"] = int(log["step"][log["phase"] == 0].max())
+    rep = equilibrium_report(pack)
+    c = find_contacts(pack)
+    ratt = rattlers(c, pack.n, False)
+    return {"code": "quasistatic", "state": state, "n": n, "seed": seed, "cpu_s": cpu, "source": source_state(),
+            "steps": int(pack.metadata["steps"]), "milestones": milestones, "phi": pack.packing_fraction,
+            "z_backbone": coordination_backbone(c, ratt),
+            "us_per_particle_step_cpu": cpu / (pack.metadata["steps"] * n) * 1e6,
+            "check": {"force_residual": rep.force_residual, "torque_residual": rep.torque_residual,
+                      "pressure_Pa": rep.pressure, "pressure_error": rep.pressure / PRESSURE - 1.0,
+                      "is_equilibrium_1e-4": bool(rep.is_equilibrium(1e-4) and abs(rep.pressure / PRESSURE - 1) < 1e-4),
+                      "rattler_fraction": rep.rattler_fraction, "n_contacts": rep.n_contacts},
+            "load_average_start": load0, "load_average_end": os.getloadavg()[0]}
+
+
+def partial_run(path: Path) -> dict:
+    """Summary of the thermo history of a LAMMPS compaction stopped before its end."""
+    text = path.read_text()
+    h = thermo_history(text)
+    step, _ = static_step(text, parameters("D", 1000)["criteria"])
+    last = h[-1]
+    m = re.match(r"log_([AD])_N(\d+)_seed(\d+)", path.name)
+    return {"log": path.name, "state": m.group(1), "n": int(m.group(2)), "seed": int(m.group(3)),
+            "last_step": int(last[0]), "force_residual": float(last[7]),
+            "torque_residual": float(last[8]), "pressure_error": float(last[2] / PRESSURE - 1.0),
+            "kinetic": float(last[9]), "kinetic_min_last_half": float(h[len(h) // 2:, 9].min()),
+            "phi": float(last[4]), "static_step": step,
+            "compacted_step": int(m.group(1)) if (m := re.search(r"^COMPACTED step (\d+)", text, re.M)) else None}
+
+
+def source_state() -> dict:
+    """Commit of the working tree and whether quasistatic/md had uncommitted changes (the MD
+    engine is what the timing measures)."""
+    def git(*a):
+        try:
+            return subprocess.run(["git", *a], cwd=HERE.parent, capture_output=True, text=True).stdout.strip()
+        except OSError:
+            return None
+
+    return {"commit": git("rev-parse", "--short", "HEAD"),
+            "md_modified": bool(git("status", "--porcelain", "quasistatic/md"))}
+
+
+# ------------------------------------------------------------------ report
+def machine(lmp: str) -> dict:
+    import numba
+
+    import quasistatic
+
+    cpu = "unknown"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        head = subprocess.run([lmp, "-h"], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"}).stdout
+        m = re.search(r"Large-scale Atomic/Molecular Massively Parallel Simulator - (.*)", head)
+        lver = m.group(1).strip() if m else "unknown"
+    except OSError:
+        lver = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__, "quasistatic": quasistatic.__version__, "lammps": lver}
+
+
+def markdown(doc: dict) -> str:
+    m = doc["machine"]
+    lines = ["# Compaction to the equilibrium tolerance: LAMMPS against quasistatic.md", "",
+             f"Made by `benchmarks/md_lammps_compaction.py` ({m['cpu']}, {m['cores']} cores shared with other jobs; "
+             f"LAMMPS {m['lammps']}, one process, OMP_NUM_THREADS=1; quasistatic {m['quasistatic']}, numba "
+             f"{m['numba']}, one thread).  Glass beads, d = 1 mm, P* = 10 kPa, same initial gas on both sides "
+             "(see the script's docstring for the LAMMPS protocol).  CPU seconds of the whole process; the load "
+             "average (1 min) at the start and end of each run is shown because the cores are shared.", "",
+             "| code | state | N | seed | CPU s | steps | µs/particle-step | Φ | z* | force res. | torque res. | "
+             "P/P* − 1 | equilibrium (quasistatic check) | load avg |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in doc["runs"]:
+        ck = r["check"]
+        td = r.get("parameters", {}).get("tangential_damping", 0.0)
+        lines.append(
+            f"| {r['code']} | {r['state']}{f' (tangential damping ×{td:g})' if td else ''} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
+            f"{r['us_per_particle_step_cpu']:.3f} | {r['phi']:.4f} | {r['z_backbone']:.3f} | "
+            f"{ck['force_residual']:.1e} | {ck['torque_residual']:.1e} | {ck['pressure_error']:.1e} | "
+            f"{'yes' if ck['is_equilibrium_1e-4'] else 'no'} | {r['load_average_start']:.1f}–{r['load_average_end']:.1f} |")
+    lm = [r for r in doc["runs"] if r["code"] == "lammps"]
+    if lm:
+        lines += ["", "LAMMPS stages (steps, CPU s in proportion): compaction to |P/P* − 1| < 0.02 and "
+                  "E_kin/E_el < 1e-2 (our compact stop), then to all the criteria:", "",
+                  "| state | N | compact | equilibrate | all criteria (LAMMPS) | force, torque, pressure criteria held from "
+                  "step (CPU s in proportion; E_kin/E_el then) |", "|---|---|---|---|---|---|"]
+        for r in lm:
+            st, cs = r["stages"], r["cpu_s_by_stage"]
+            cells = " | ".join(f"{st[k]['steps']} ({cs[k]:.0f} s)" if st[k]["steps"] is not None else "not reached"
+                               for k in ("compact", "equilibrate"))
+            ss = r.get("static_criteria_step")
+            static = (f"{ss} ({r['cpu_s'] * ss / r['steps']:.0f} s; {r['kinetic_ratio_at_static_step']:.1e})"
+                      if ss is not None else "not reached")
+            lines.append(f"| {r['state']} | {r['n']} | {cells} | "
+                         f"{'reached' if r['reached_lammps_criteria'] else 'not reached in ' + str(r['steps']) + ' steps'} "
+                         f"| {static} |")
+    for pr in doc.get("partial_runs", []):
+        lines += ["", f"Stopped LAMMPS run `{pr['log']}` (no final state, so no quasistatic check): "
+                  f"{pr['last_step']} steps ("
+                  + (f"compaction done at step {pr['compacted_step']}" if pr["compacted_step"] else "compaction not done")
+                  + f"); at the end max |ΣF| / ⟨F_N⟩ = {pr['force_residual']:.1e}, torque "
+                  f"{pr['torque_residual']:.1e}, P/P* − 1 = {pr['pressure_error']:.1e}, E_kin/E_el = {pr['kinetic']:.1e} "
+                  f"(min {pr['kinetic_min_last_half']:.1e} over the second half of the run); Φ = {pr['phi']:.5f}; "
+                  + (f"force, torque and pressure criteria held from step {pr['static_step']} on." if pr["static_step"]
+                     else "force, torque and pressure criteria not all held at the end.")]
+        for o in doc["runs"]:
+            ms = o.get("milestones")
+            if o["code"] != "quasistatic" or not ms or (o["state"], o["n"], o["seed"]) != (pr["state"], pr["n"], pr["seed"]):
+                continue
+            below = [x for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6) if x <= pr["phi"] and ms.get(f"phi_{x:g}")]
+            lines += ["", f"Ours on the same gas: " + (f"Φ ≥ {below[-1]:g} at step {ms[f'phi_{below[-1]:g}']}, " if below else "")
+                      + f"compaction done at step {ms['compact_end']}, every criterion met at step {o['steps']}."]
+    for r in lm[:2]:
+        lines += ["", f"LAMMPS input (state {r['state']}, N = {r['n']}):", "", "```", r["input"].rstrip(), "```"]
+    lines += ["", doc.get("notes", "").strip(), ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--states", default="D,A")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--ours", action="store_true", help="also run prepare_state (our side)")
+    ap.add_argument("--no-lammps", action="store_true")
+    ap.add_argument("--max-steps", type=int, default=3_000_000, help="cap of each press/berendsen stage")
+    ap.add_argument("--lmp", default="lmp")
+    ap.add_argument("--tangential-damping", type=float, default=0.0,
+                    help="LAMMPS tangential damping, as a factor of the normal one (ours: none; default 0)")
+    ap.add_argument("--out", default=str(RESULTS / "md_lammps_compaction"))
+    ap.add_argument("--report", action="store_true", help="rebuild json/md from the recorded runs only")
+    args = ap.parse_args(argv)
+    from quasistatic import io
+
+    out = Path(args.out)
+    runs_file = out.parent / (out.name + "_runs.jsonl")
+    if not args.report:
+        for state in [s.strip().upper() for s in args.states.split(",") if s.strip()]:
+            if state not in ("A", "D"):
+                raise SystemExit(f"--states: A or D, got {state}")
+            recs = []
+            if not args.no_lammps:
+                r = run_lammps(state, args.n, args.seed, args.max_steps, args.lmp,
+                               tangential_damping=args.tangential_damping)
+                r["input"] = lammps_input(r["parameters"], "gas.data", args.max_steps)
+                recs.append(r)
+            if args.ours:
+                recs.append(run_ours(state, args.n, args.seed))
+            for r in recs:
+                r["date"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+                print(f"{r['code']:>11s} {state} N={args.n}: CPU {r['cpu_s']:.1f} s, {r['steps']} steps, "
+                      f"phi {r['phi']:.4f}, z* {r['z_backbone']:.3f}, check {r['check']}", flush=True)
+                with open(runs_file, "a") as f:
+                    f.write(json.dumps(r) + "\n")
+    runs = [json.loads(x) for x in runs_file.read_text().splitlines() if x.strip()] if runs_file.exists() else []
+    for r in runs:  # runs recorded before the static step was computed: from their saved log
+        if r["code"] == "lammps" and r.get("static_criteria_step") is None:
+            for log in (LOGS / f"log_{r['state']}_N{r['n']}_seed{r['seed']}.lammps",
+                        LOGS / f"log_{r['state']}_N{r['n']}_seed{r['seed']}.lammps.part"):
+                if log.exists():
+                    r["static_criteria_step"], r["kinetic_ratio_at_static_step"] = static_step(
+                        log.read_text(), r["parameters"]["criteria"])
+                    r["static_criteria_log"] = log.name
+                    break
+    doc = {"benchmark": "md_lammps_compaction", "machine": machine(args.lmp), "runs": runs,
+           "partial_runs": [partial_run(f) for f in sorted(LOGS.glob("*_stopped.lammps.part"))]}
+    notes = out.parent / (out.name + "_notes.md")
+    if notes.exists():
+        doc["notes"] = notes.read_text()
+    with io.atomic_path(out.with_suffix(".json")) as tmp:
+        Path(tmp).write_text(json.dumps(doc, indent=1) + "\n")
+    with io.atomic_path(out.with_suffix(".md")) as tmp:
+        Path(tmp).write_text(markdown(doc))
+    print(f"-> {out.with_suffix('.json')}, {out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
