@@ -42,6 +42,7 @@ an HDF5 series (``quasistatic.io.load_series``) in DIR/path_{state}_N{N}_seed{S}
 
     python benchmarks/make_packings.py --md D,A --sizes 1000        # 10 kPa states D and A
     python benchmarks/make_packings.py --path D --sizes 1000        # D compressed 10 kPa -> 1 MPa
+    python benchmarks/make_packings.py --path dense --sizes 4000    # benchmark packing, 40 -> 100 MPa
 """
 
 from __future__ import annotations
@@ -376,6 +377,28 @@ def load_or_make_path(state: str, n: int, seed: int = 1, cache=DEFAULT_CACHE, lo
     return load_series(path)
 
 
+#: compression path of a dense benchmark packing (made at P ≈ 4e7 Pa): 40 → 100 MPa in 5 states
+DENSE_PATH_PRESSURES = tuple(float(x) for x in np.geomspace(4e7, 1e8, 5))
+
+
+def load_or_make_dense_path(n: int, seed: int = 1, cache=DEFAULT_CACHE, log=print):
+    """(packings, labels): the dense benchmark packing of ``n`` grains compressed through
+    DENSE_PATH_PRESSURES (MD, quasistatic.md.compress_isotropic; cached HDF5 series)."""
+    from quasistatic.io import load_series
+
+    path = Path(cache) / f"path_dense_N{n}_seed{seed}.h5"
+    if not path.exists():
+        from quasistatic.md import compress_isotropic
+
+        start = load_or_make(n, seed, cache, log)
+        t0 = time.process_time()
+        log(f"  compress_isotropic of the dense N={n} packing through {len(DENSE_PATH_PRESSURES)} pressures ...")
+        states = compress_isotropic(start, DENSE_PATH_PRESSURES, progress=False)
+        save(path, states[-1], series=states, labels=[f"{p:.6g}" for p in DENSE_PATH_PRESSURES])
+        log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = " + ", ".join(f"{p.metadata['zstar']:.3f}" for p in states))
+    return load_series(path)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="1000,4000")
@@ -387,7 +410,8 @@ def main(argv=None):
     ap.add_argument("--md", default=None, metavar="STATES",
                     help=f"make the MD states (e.g. D,A) at {MD_PRESSURE:g} Pa for each size instead")
     ap.add_argument("--path", default=None, metavar="STATES",
-                    help="make the compression path of these MD states for each size instead")
+                    help="make the compression path of these MD states (or 'dense': of the benchmark packing) "
+                         "for each size instead")
     args = ap.parse_args(argv)
     tiled = True if args.tiled else (False if args.direct else None)
     if args.md or args.path:
@@ -396,7 +420,9 @@ def main(argv=None):
                 if st:
                     load_or_make_md(st.strip().upper(), n, seed=args.seed, cache=args.cache)
             for st in (args.path or "").split(","):
-                if st:
+                if st.strip().lower() == "dense":
+                    load_or_make_dense_path(n, seed=args.seed, cache=args.cache)
+                elif st:
                     load_or_make_path(st.strip().upper(), n, seed=args.seed, cache=args.cache)
         return
     for n in [int(float(s)) for s in args.sizes.split(",")]:

@@ -216,7 +216,7 @@ def profile(pack, pressure: float, reps: int = 200) -> dict:
     r["check_ms"] = _min_cpu(lambda: e.check(False), 20) * 1e3
     r["check_every_200"] = r["check_ms"] * 1e-3 / 200 / n * 1e6
     r["step"] = _min_cpu(lambda: e.run(inner), reps) * per
-    r["control_cell_and_rest"] = r["step"] - r["pair_loop"] - r["kick"] - r["drift_and_list_check"]
+    r["step_minus_stages"] = r["step"] - r["pair_loop"] - r["kick"] - r["drift_and_list_check"]
     r.update(n=n, pairs_per_grain=e.npair / n, contacts_per_grain=nc / n)
     return r
 
@@ -312,11 +312,16 @@ def write_markdown(rec, path) -> None:
     if rec.get("profile"):
         p = rec["profile"]
         lines += ["", "Our step, stage by stage (each timed alone, minimum CPU, µs per particle-step):", "",
-                  "| stage | µs | share of the step |", "|---|---|---|"]
-        for k in ("pair_loop_contact_law", "pair_loop_gather_scatter", "kick", "drift_and_list_check",
-                  "control_cell_and_rest", "rebuild", "check_every_200"):
-            lines.append(f"| {k.replace('_', ' ')} | {p[k]:.4f} | {100 * p[k] / p['step']:.0f} % |")
-        lines.append(f"| whole step (blocks of 20) | {p['step']:.4f} | |")
+                  "| stage | µs | share |", "|---|---|---|"]
+        keys = ("pair_loop_contact_law", "pair_loop_gather_scatter", "kick", "drift_and_list_check", "rebuild",
+                "check_every_200")
+        total = sum(p[k] for k in keys)
+        for k in keys:
+            lines.append(f"| {k.replace('_', ' ')} | {p[k]:.4f} | {100 * p[k] / total:.0f} % |")
+        lines.append(f"| sum of the stages | {total:.4f} | 100 % |")
+        lines.append(f"| whole step timed the same way (blocks of 20 steps) | {p['step']:.4f} | |")
+        lines.append("\nThe cell update and controller (a few 3 × 3 operations per step) are not timed apart: "
+                     "below the noise of these minima.")
     if rec.get("hardware"):
         h = rec["hardware"]
         lines += ["", f"Bytes a step must move: {h['traffic']['total_bytes_per_particle_step']:.0f} per particle-step; "

@@ -19,7 +19,7 @@ the tightest tolerance, marked).  Packings (benchmarks/make_packings.py): the de
 benchmark packings (P ≈ 40 MPa) and near-jamming MD states at 10 kPa (the hard case).
 
     python benchmarks/solvers.py --sizes 1000,4000 --jammed D:1000,A:1000
-    python benchmarks/solvers.py --path D:1000      # factorization reuse along a compression path
+    python benchmarks/solvers.py --path D:1000,dense:4000   # reuse along compression paths
     python benchmarks/solvers.py --report           # rewrite solvers.md / .png from solvers*.json
 
 Results are merged into OUT/solvers.json (one entry per packing label, replaced when run
@@ -296,16 +296,28 @@ def write_report(out: Path, data: dict, path_data: dict | None) -> None:
               "as exact), against what `method=\"auto\"` uses now (thresholds in quasistatic/reduction.py: CHOLMOD "
               f"up to {R.AMG_ABOVE} reduced unknowns, CG-AMG above; {R.JACOBI_ABOVE} for block-Jacobi CG "
               f"without pyamg; iterative tolerance {R.ITERATIVE_TOLERANCE:g}).", "",
-              "| packing | unknowns | fastest within target | CPU s | auto uses | its CPU s | its err B | its err G |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| packing | unknowns | fastest within target | CPU s | auto uses | its CPU s | auto / fastest | its err B | its err G |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    worst = []
     for run in runs:
         best = best_per_packing(run)
-        auto = run["auto_would_use"]
+        auto = _auto(run["n_unknowns"])
         ar = next((r for r in run["rows"] if "error" not in r and (r["solver"] == auto if auto.startswith("cholmod")
                    else (r["solver"] == auto and r.get("tolerance") == R.ITERATIVE_TOLERANCE))), None)
+        ratio = _total(ar) / _total(best) if ar and best else None
+        if ratio:
+            worst.append((ratio, run["label"]))
         lines.append(f"| {run['label']} | {run['n_unknowns']} | {_name(best) if best else '–'} | "
                      f"{_total(best):.3g} | {auto}{' @ %g' % R.ITERATIVE_TOLERANCE if not auto.startswith('cholmod') else ''} | "
-                     + (f"{_total(ar):.3g} | {ar['err_B']:.1e} | {ar['err_G']:.1e} |" if ar else "not measured | | |"))
+                     + (f"{_total(ar):.3g} | {ratio:.2f} | {ar['err_B']:.1e} | {ar['err_G']:.1e} |" if ar
+                        else "not measured | | | |"))
+    if worst:
+        r, lab = max(worst)
+        errs = [max(x["err_B"], x["err_G"]) for run in runs for x in run["rows"] if "error" not in x
+                and x["solver"] == "cg-amg" and x.get("tolerance") == R.ITERATIVE_TOLERANCE]
+        lines += ["", f"`auto` is within {r:.2f}× of the fastest configuration on every packing (worst: {lab}); "
+                  f"CG-AMG at the default tolerance {R.ITERATIVE_TOLERANCE:g} has B and G errors ≤ {max(errs):.1e} "
+                  f"over all packings (the target is {TARGET:g})."]
     for run in runs:
         lines += ["", f"## {run['label']}: N = {run['n']}, {run['n_unknowns']} unknowns, P = {run['pressure']:.3g} Pa "
                   f"(load {run['loadavg_start'][0]:.1f})", "",
@@ -372,7 +384,7 @@ def run_path(state: str, n: int, args) -> dict:
     from quasistatic.elasticity import elastic_tensor
     from quasistatic.pathsolve import PathSolver
 
-    states, labels = mk.load_or_make_path(state, n)
+    states, labels = mk.load_or_make_dense_path(n) if state == "DENSE" else mk.load_or_make_path(state, n)
     names = args.path_strategies.split(",")
     solvers = {}
     for name in names:
@@ -411,9 +423,10 @@ def run_path(state: str, n: int, args) -> dict:
 def path_report(path_data: dict) -> list[str]:
     lines = ["", "## Reusing a factorization along a compression path", "",
              "quasistatic.pathsolve.PathSolver against independent `elastic_tensor` calls on every state of an "
-             "isotropic compression (quasistatic.md.compress_isotropic of the 10 kPa MD state through 10 pressures "
-             "to 1 MPa, contacts and rattlers changing between states).  CPU s of the whole `elastic_tensor` calls "
-             "(contacts, assembly, solve); errors of B and G against the first strategy listed."]
+             "isotropic compression (quasistatic.md.compress_isotropic; contacts and rattlers change between "
+             "states), state by state and strategy by strategy interleaved.  CPU s of the whole `elastic_tensor` "
+             "calls (contacts, assembly, solve); errors of B and G against the first strategy listed (METHOD+REUSE: "
+             "a PathSolver; METHOD alone: independent calls)."]
     for key, d in sorted(path_data.items()):
         lines += ["", f"### {d['label']} (load {d['loadavg_start'][0]:.1f})", "",
                   "| strategy | total CPU s | saving | per state: CPU s | max err B | max err G | solver of each state |",

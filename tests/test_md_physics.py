@@ -283,7 +283,8 @@ def reference_forces(e, update, zeta):
         n = lv / d
         h = ri + rj - d
         rs = ri * rj / (ri + rj)
-        fne, kn, kt = float(law.normal_force(h, rs)), float(law.normal_stiffness(h, rs)), float(law.tangential_stiffness(h, rs))
+        fne, kn = float(law.normal_force(h, rs)), float(law.normal_stiffness(h, rs))
+        kt = float(law.tangential_stiffness(h, rs))
         li, lj = ri - h / 2, rj - h / 2
         live = update and hold[p] > 0
         mid = (nold[p] + n) / 2 if live else n
