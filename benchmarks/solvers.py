@@ -343,6 +343,7 @@ def plot(out: Path, data: dict, path_data: dict | None = None) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401
 
     runs = sorted(data["runs"].values(), key=lambda r: (r["pressure"] < 1e6, r["n"], r["label"]))
     ncol = min(len(runs), 4)
@@ -362,6 +363,7 @@ def plot(out: Path, data: dict, path_data: dict | None = None) -> None:
                 ax.loglog([_total(r)], [max(_err(r), 1e-16)], marker="*" if "cholmod" in r["solver"] else "x",
                           ls="", ms=9, label=r["solver"])
         ax.axhline(TARGET, color="crimson", lw=0.8, ls="--")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # no overlapping minor labels
         ax.set_title(f"{run['label']} ({run['n_unknowns']} unknowns)", fontsize=9)
         ax.set_xlabel("CPU s (setup + 6 solves)")
         ax.set_ylabel("max(err B, err G)")
@@ -425,33 +427,39 @@ def path_report(path_data: dict) -> list[str]:
              "quasistatic.pathsolve.PathSolver against independent `elastic_tensor` calls on every state of an "
              "isotropic compression (quasistatic.md.compress_isotropic; contacts and rattlers change between "
              "states), state by state and strategy by strategy interleaved.  CPU s of the whole `elastic_tensor` "
-             "calls (contacts, assembly, solve); errors of B and G against the first strategy listed (METHOD+REUSE: "
-             "a PathSolver; METHOD alone: independent calls)."]
+             "calls (contacts, assembly, solve).  METHOD alone: independent calls; METHOD+REUSE: a PathSolver, "
+             "its saving against the independent calls of the same method.  Errors of B and G against the "
+             "independent CHOLMOD results."]
     for key, d in sorted(path_data.items()):
+        strategies = d["strategies"]
+        ref = strategies.get("cholmod", strategies[d["reference"]])["states"]
+        fastest = min((v["total_cpu_s"], k) for k, v in strategies.items() if "+" not in k)
         lines += ["", f"### {d['label']} (load {d['loadavg_start'][0]:.1f})", "",
-                  "| strategy | total CPU s | saving | per state: CPU s | max err B | max err G | solver of each state |",
-                  "|---|---|---|---|---|---|---|"]
-        ref_total = d["strategies"][d["reference"]]["total_cpu_s"]
-        for name, s in d["strategies"].items():
+                  "| strategy | total CPU s | saving vs same method alone | vs fastest alone | per state: CPU s | "
+                  "max err B | max err G | states |", "|---|---|---|---|---|---|---|---|"]
+        for name, s in strategies.items():
             st = s["states"]
+            base = strategies.get(name.split("+")[0])
+            saving = f"{1 - s['total_cpu_s'] / base['total_cpu_s']:+.0%}" if "+" in name and base else ""
             kinds = ", ".join(sorted({(x.get("reuse") or {}).get("kind") or x["method"] + "/" + x["preconditioner"]
                                       for x in st}))
             per = " ".join(f"{x['cpu_s']:.2f}" for x in st)
-            lines.append(f"| {name} | {s['total_cpu_s']:.2f} | {1 - s['total_cpu_s'] / ref_total:+.0%} | {per} | "
-                         f"{max(x['err_B'] for x in st):.1e} | {max(x['err_G'] for x in st):.1e} | {kinds} |")
-        first = next(iter(d["strategies"].values()))["states"]
-        lines += ["", "states: P (Pa) " + ", ".join(x["label"] for x in first),
-                  "; unknowns " + ", ".join(str(x["n_unknowns"]) for x in first)
-                  + "; contacts " + ", ".join(str(x["n_contacts"]) for x in first) + "."]
-        for name, s in d["strategies"].items():
+            eb = max(abs(x["B"] / x0["B"] - 1) for x, x0 in zip(st, ref))
+            eg = max(abs(x["G"] / x0["G"] - 1) for x, x0 in zip(st, ref))
+            lines.append(f"| {name} | {s['total_cpu_s']:.2f} | {saving} | {1 - s['total_cpu_s'] / fastest[0]:+.0%} "
+                         f"| {per} | {eb:.1e} | {eg:.1e} | {kinds} |")
+        first = next(iter(strategies.values()))["states"]
+        lines += ["", "states: P (Pa) " + ", ".join(x["label"] for x in first)
+                  + "; unknowns " + ", ".join(str(x["n_unknowns"]) for x in first)
+                  + "; contacts " + ", ".join(str(x["n_contacts"]) for x in first)
+                  + "; mechanism shift at states " + (", ".join(str(x["state"]) for x in first
+                                                           if x.get("mechanism_shift")) or "none") + "."]
+        for name, s in strategies.items():
             if any(x.get("reuse") for x in s["states"]):
                 lines.append(f"- {name}: " + "; ".join(
                     f"{x['label']}: {x['reuse']['kind']}" + (" (gave up, factorized)" if x["reuse"].get("failed") else "")
                     + (f", CG {'+'.join(map(str, x['reuse']['iterations']))}" if x["reuse"].get("iterations") else "")
                     for x in s["states"]))
-            its = [x for x in s["states"] if x["method"] == "cg" and not x.get("reuse")]
-            if its and name == d["reference"]:
-                lines.append(f"- {name}: {its[0]['preconditioner']} at every state")
     return lines
 
 
