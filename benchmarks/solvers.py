@@ -41,7 +41,6 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
-import scipy  # noqa: E402
 import scipy.sparse.linalg as spla  # noqa: E402
 
 import quasistatic as q  # noqa: E402
@@ -283,7 +282,10 @@ def write_report(out: Path, data: dict, path_data: dict | None) -> None:
              "threads: CHOLMOD's BLAS uses two), setup = Qᵀ K Q + factorization or preconditioner, solve = the "
              "six strain right-hand sides with the refinement for the non-symmetric prestress part; the "
              "errors are relative to the reference of each packing; peak = resident memory above the state "
-             "before the setup.  The machine is shared: the 1-minute load average is given with each packing.", "",
+             "before the setup (it counts new pages only: a configuration that reuses memory freed by the previous "
+             "one shows less).  The machine is shared: the 1-minute load average is given with each packing; "
+             "between quiet and busy times the CPU time of one configuration varies by tens of per cent, and "
+             "that of multithreaded BLAS (CHOLMOD) also by the time the second thread spins.", "",
              f"machine: {data['machine']}", ""]
     lines += ["## Packings", "", "| packing | N | unknowns | P (Pa) | Φ | z | rattlers | G_aff/G | asymmetry | reference | load |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]

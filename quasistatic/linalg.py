@@ -489,12 +489,14 @@ def multigrid(a, near_null: np.ndarray, groups: np.ndarray | None = None, *, deg
     ml = _pyamg.smoothed_aggregation_solver(a, B=near_null, max_coarse=max_coarse, keep=False,
                                             smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": AMG_WEIGHTING}))
     transfers = [(sp.csr_matrix(lv.P), sp.csr_matrix(lv.R)) for lv in ml.levels[:-1]]
-    return _build(a, transfers, groups, m, degree, ratio)
+    return _build(a, transfers, groups, m, degree, ratio, [lv.A for lv in ml.levels[1:]])
 
 
-def _build(a: sp.csr_matrix, transfers: list, groups, m: int, degree: int, ratio: float) -> Multigrid:
-    """The hierarchy of ``a`` on given transfers (P, R) per level: Galerkin operators R A P,
-    smoother blocks, λmax, and the dense inverse of the coarsest operator."""
+def _build(a: sp.csr_matrix, transfers: list, groups, m: int, degree: int, ratio: float,
+           coarse_operators: list | None = None) -> Multigrid:
+    """The hierarchy of ``a`` on given transfers (P, R) per level: Galerkin operators R A P
+    (or the given ``coarse_operators``, pyamg's), smoother blocks, λmax, and the dense
+    inverse of the coarsest operator."""
     levels = []
     ak = a
     for k, (p, r) in enumerate(transfers):
@@ -502,7 +504,7 @@ def _build(a: sp.csr_matrix, transfers: list, groups, m: int, degree: int, ratio
         g = groups if (k == 0 and groups is not None) else np.arange(ak.shape[0]) // m
         dinv = block_jacobi(ak, g)
         levels.append(_Level(ak, p, r, dinv, (dinv @ ak).tocsr(), AMG_SAFETY * _lambda_max(ak, dinv)))
-        ak = (r @ ak @ p).tocsr()
+        ak = sp.csr_matrix(coarse_operators[k]) if coarse_operators is not None else (r @ ak @ p).tocsr()
     ac = ak.toarray()
     try:
         coarse = sla.cho_solve(sla.cho_factor(ac), np.eye(ac.shape[0]))

@@ -28,8 +28,8 @@ handed to ``elastic_tensor(..., solver=path_solver)`` for each state in turn, re
 
 A reused factor that costs more CPU time than the last fresh one (or whose CG exceeds the
 iterations such a cost allows) makes the next state (or this one) fresh again; a rebuilt
-hierarchy is refreshed when CG needs REFRESH_ITERATIONS times the iterations of the last
-fresh state.  "hierarchy" and "factor" give the moduli to the iterative tolerance (B
+hierarchy is refreshed when its extra CG iterations (over the last fresh state's) cost more
+CPU time than its cheaper setup saved.  "hierarchy" and "factor" give the moduli to the iterative tolerance (B
 and G to better than 1e-6 relative at the default, quasistatic.reduction.ITERATIVE_TOLERANCE);
 "symbolic" and fresh "factor" states are exact.  Measured savings:
 benchmarks/results/solvers.md (section on compression paths).
@@ -55,10 +55,6 @@ REUSE = ("hierarchy", "factor", "symbolic")
 SYMBOLIC_MARGIN = 0.005
 #: CG iterations allowed to a reused factor before its cost per iteration is known.
 FIRST_BUDGET = 10
-#: A rebuilt hierarchy is replaced by a fresh one when CG needs this many times the
-#: iterations of the last fresh state (the states of a path differ in difficulty by ±40 %:
-#: benchmarks/results/solvers.md).
-REFRESH_ITERATIONS = 1.5
 
 
 def slot_basis(reduction: Reduction, radii: np.ndarray) -> sp.csr_matrix:
@@ -146,14 +142,24 @@ class PathSolver:
         if self._ref is None or fresh is None or fresh["n_dof"] != n_dof:
             return True
         last = self.history[-1]
+        # after n reuses in a row that gave up, try again only after 2^(n-1) fresh states
+        gave_up = 0
+        for r in reversed([r for r in self.history if r["kind"] == "reuse"]):
+            if not r.get("failed"):
+                break
+            gave_up += 1
+        if gave_up and self.history[-(2 ** (gave_up - 1)):] and any(
+                r["kind"] == "reuse" for r in self.history[-(2 ** (gave_up - 1)):]):
+            return True
         if last["kind"] != "reuse":
             return False
-        if last.get("failed"):
-            return True
         if self.method == "cg":
-            # the rebuilt hierarchy follows the matrix; only its aggregates age: refresh when
-            # CG needs REFRESH_ITERATIONS times the iterations of the last fresh state
-            return sum(last["iterations"]) > REFRESH_ITERATIONS * max(sum(fresh["iterations"]), 1)
+            # the rebuilt hierarchy follows the matrix, only its aggregates age: refresh when the
+            # iterations it took beyond those of the last fresh state cost more than its cheaper
+            # setup saved
+            its = sum(last["iterations"])
+            extra = (its - sum(fresh["iterations"])) * last["solve_cpu_s"] / max(its, 1)
+            return extra > fresh["setup_cpu_s"] - last["setup_cpu_s"]
         # a reused factor: only while a reused state costs less CPU time than the last fresh one did
         return last["setup_cpu_s"] + last["solve_cpu_s"] >= fresh["setup_cpu_s"] + fresh["solve_cpu_s"]
 

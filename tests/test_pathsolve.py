@@ -14,7 +14,6 @@ import quasistatic as q
 from quasistatic import linalg
 from quasistatic.elasticity import elastic_tensor
 from quasistatic.pathsolve import PathSolver, padded_matrix, slot_basis
-from quasistatic.reduction import ITERATIVE_TOLERANCE
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
