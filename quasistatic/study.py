@@ -4,7 +4,8 @@
 (:func:`quasistatic.md.prepare_state`) and compresses it through the others
 (:func:`quasistatic.md.compress_isotropic`), writing ``DIR/<state>_seed<k>.h5``: a series
 with one packing per pressure, labelled by the target pressure (Pa).  MD checkpoints are
-kept in ``DIR/.checkpoints``, so a killed study resumes; finished files are skipped.
+kept in ``DIR/.checkpoints``, so a killed study resumes; finished files are skipped.  C
+of a seed continues from the frictionless assembly stored by A of the same seed.
 
 :func:`analyse` computes, for every packing of every file of a folder, Φ, z*, x0, B, G,
 V_P, V_S (:func:`quasistatic.elasticity.elastic_tensor` with its defaults, as
@@ -85,10 +86,14 @@ def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = Fal
             packing = load(first)
             _say(f"{tag}: prepared packing loaded from {first}", quiet)
         else:
-            _say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa ...", quiet)
+            shared = _shared_assembly(out, state, seed, states)
+            since = f", from the frictionless assembly in {shared}" if shared is not None and shared.exists() else ""
+            _say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa{since} ...", quiet)
             packing = prepare_state(state, n=n, pressure=pressures[0], seed=seed, progress=md_progress,
-                                    checkpoint=ckdir / f"{stem}_prepare.ckpt", **prepare_options)
+                                    checkpoint=ckdir / f"{stem}_prepare.ckpt", assembly=shared,
+                                    **prepare_options)
             save(first, packing)
+            _drop_assembly(out, state, seed, states)
         series = [packing]
         if len(pressures) > 1:
             _say(f"{tag}: compressing through {', '.join(f'{p:g}' for p in pressures[1:])} Pa ...", quiet)
@@ -102,6 +107,35 @@ def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = Fal
     if ckdir.exists() and not any(ckdir.iterdir()):
         ckdir.rmdir()
     return files
+
+
+# A and C of one seed start from the same frictionless assembly (docs/md.md): the study
+# makes it once and keeps it in the checkpoint folder until both have used it.
+_PARTNER = {"A": "C", "C": "A"}
+
+
+def _assembly_path(out: Path, seed: int) -> Path:
+    return out / ".checkpoints" / f"assembly_seed{seed}.ckpt"
+
+
+def _partner_pending(out: Path, state: str, seed: int, states) -> bool:
+    partner = _PARTNER.get(state)
+    return partner in states and not (out / f"{partner}_seed{seed}.h5").exists() and \
+        not (out / ".checkpoints" / f"{partner}_seed{seed}_prepared.h5").exists()
+
+
+def _shared_assembly(out: Path, state: str, seed: int, states) -> Path | None:
+    """The assembly file for A or C when the other one still needs it or has left it."""
+    if state not in _PARTNER:
+        return None
+    path = _assembly_path(out, seed)
+    return path if path.exists() or _partner_pending(out, state, seed, states) else None
+
+
+def _drop_assembly(out: Path, state: str, seed: int, states) -> None:
+    path = _assembly_path(out, seed)
+    if state in _PARTNER and path.exists() and not _partner_pending(out, state, seed, states):
+        path.unlink()
 
 
 # ============================================================================== fits

@@ -27,6 +27,20 @@ def test_lattice_then_moduli_json(tmp_path, capsys):
     assert d0["bulk_modulus"] != d["bulk_modulus"] and d0["prestress"] is False
 
 
+def test_moduli_iterative_solver_options(tmp_path, capsys):
+    f = tmp_path / "fcc.h5"
+    assert main(["lattice", "fcc", "--cells", "3", "--diameter", "2e-3", "--overlap", "1e-4", "-o", str(f)]) == 0
+    ref = elastic_tensor(load(f))
+    capsys.readouterr()
+    # CG with multigrid at a residual of 1e-10: the quadratic form is then exact to ~1e-10 or better
+    assert main(["moduli", str(f), "--solver", "cg-amg", "--tolerance", "1e-10", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["solver"]["method"].startswith("cg")
+    assert d["bulk_modulus"] == pytest.approx(ref.bulk_modulus, rel=1e-9)
+    assert main(["moduli", str(f), "--tolerance", "2"]) == 2
+    assert "--tolerance must lie in (0, 1)" in capsys.readouterr().err
+
+
 def test_moduli_table_and_info(tmp_path, capsys):
     f = tmp_path / "bcc.h5"
     main(["lattice", "bcc", "-o", str(f)])

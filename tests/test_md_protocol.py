@@ -87,6 +87,26 @@ def test_checkpoint_resume_gives_the_same_state(tmp_path, state_d):
         prepare_state("D", n=N, pressure=P, seed=7, progress=False, checkpoint=ckpt)
 
 
+def test_a_and_c_share_the_frictionless_assembly(tmp_path):
+    shared = tmp_path / "assembly.ckpt"
+    kw = {"n": N, "pressure": P, "seed": 4, "progress": False}
+    a = prepare_state("A", assembly=shared, **kw)
+    assert shared.exists() and "assembly" not in a.metadata
+    c = prepare_state("C", assembly=shared, **kw)
+    assert c.metadata["assembly"].startswith("continued from")
+    # continuing from the stored stage changes nothing, bit for bit, for either recipe
+    for state, made in (("C", c), ("A", a)):
+        alone = prepare_state(state, **kw)
+        again = made if state == "C" else prepare_state("A", assembly=shared, **kw)
+        np.testing.assert_array_equal(again.positions, alone.positions)
+        np.testing.assert_array_equal(again.contact_forces.tangential_force, alone.contact_forces.tangential_force)
+        assert again.metadata["steps"] == alone.metadata["steps"]
+    with pytest.raises(InputError, match="another run"):
+        prepare_state("C", assembly=shared, **{**kw, "seed": 5})
+    with pytest.raises(InputError, match="only states A and C"):
+        prepare_state("D", assembly=shared, **kw)
+
+
 def test_unconverged_run_raises_with_best_state():
     s = Settings(max_inertial_times=0.5)
     with pytest.raises(ConvergenceError, match="did not converge") as exc:

@@ -118,6 +118,20 @@ def test_study_resumes_without_recomputing(study, tmp_path, capsys):
     np.testing.assert_array_equal(load(d / "D_seed1.h5", 0).positions, p0.positions)
 
 
+def test_study_makes_the_a_c_assembly_once(tmp_path, capsys):
+    d = tmp_path / "ac"
+    args = ["--n", "40", "--seeds", "1", "--states", "A,C", "--pressures", "1e4", "-o", str(d)]
+    assert main(["study", *args]) == 0
+    err = capsys.readouterr().err
+    assert "C_seed1: preparing 40 grains at 10000 Pa, from the frictionless assembly" in err
+    assert not (d / ".checkpoints").exists()  # the shared stage is dropped once both used it
+    c = load(d / "C_seed1.h5", 0)
+    from quasistatic.md import prepare_state
+
+    alone = prepare_state("C", n=40, pressure=1e4, seed=1, progress=False)
+    np.testing.assert_array_equal(c.positions, alone.positions)
+
+
 def test_report_errors_name_the_file(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     err = capsys.readouterr().err

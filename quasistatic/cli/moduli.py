@@ -6,7 +6,8 @@ import numpy as np
 
 from ..elasticity import elastic_tensor
 from ..equilibrium import equilibrium_report
-from ..errors import EquilibriumError
+from ..errors import EquilibriumError, InputError
+from ..reduction import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
 from ._common import add_packing_arguments, packing_from_args, print_json
 
 #: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
@@ -23,8 +24,13 @@ def add_parser(sub) -> None:
                    help="drop the geometric terms of the carried forces")
     p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
                    help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
-    p.add_argument("--solver", choices=("auto", "cholmod", "splu", "cg"), default="auto",
-                   help="auto: CHOLMOD when installed (block-Jacobi CG above 30000 unknowns); cholmod, splu (SciPy SuperLU) or cg")
+    p.add_argument("--solver", choices=METHODS, default="auto",
+                   help=f"auto (default): CHOLMOD up to {AMG_ABOVE} reduced unknowns, multigrid CG above "
+                        f"(block-Jacobi CG above {JACOBI_ABOVE} without pyamg); cholmod, splu (SciPy SuperLU), "
+                        "cg (best preconditioner available), cg-amg, cg-jacobi")
+    p.add_argument("--tolerance", type=float, default=ITERATIVE_TOLERANCE,
+                   help=f"relative residual of the iterative solves (default {ITERATIVE_TOLERANCE:g}: "
+                        "B and G within 1e-6 of the direct solution)")
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
     p.add_argument("--allow-unbalanced", action="store_true",
@@ -40,8 +46,10 @@ def run(args) -> int:
             f"{args.file}: far from equilibrium ({eq}); the static method needs an equilibrated packing. "
             "Relax it first, or pass --allow-unbalanced to compute anyway"
         )
+    if not 0.0 < args.tolerance < 1.0:
+        raise InputError(f"--tolerance must lie in (0, 1), got {args.tolerance:g}")
     res = elastic_tensor(pk, prestress=args.prestress, sliding=args.sliding, method=args.solver,
-                         ordering=args.ordering)
+                         ordering=args.ordering, tolerance=args.tolerance)
     if args.json:
         d = res.to_dict()
         d["equilibrium"] = eq.to_dict()

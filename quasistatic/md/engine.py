@@ -80,6 +80,10 @@ class Engine:
     contact_forces) always use the original grain order.
     """
 
+    #: default floor of the stress-control response time, in sound-crossing times of the
+    #: cell: a faster feedback would drive the cell faster than the stress can follow
+    CONTROL_FLOOR = 2.0
+
     def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
                  zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None,
                  sort: bool | None = None):
@@ -119,7 +123,7 @@ class Engine:
         self.par[K.P_RMAX] = float(rad.max())
         self.par[K.P_VOL] = float(np.linalg.det(self.H))
         self.par[K.P_FIRE:K.P_FIRE + 7] = [0, 0, 1.1, 0.5, 0.1, 0.99, 5]
-        self.par[K.P_TAUC] = 2.0
+        self.par[K.P_TAUC] = self.CONTROL_FLOOR
         self.par[K.P_MTOT] = float(self.mass.sum())
         self.set_law(law)
         self.set_damping(zeta)
@@ -162,11 +166,23 @@ class Engine:
 
     def set_pressure_control(self, pressure: float, tau: float, rate_cap: float) -> None:
         """Isotropic control: L = (P − P*) / (3 B_aff τ'), |L| ≤ rate_cap (1/s), τ' = max(τ,
-        2 × the sound-crossing time of the cell at B_aff) (s)."""
+        control_floor × the sound-crossing time of the cell at B_aff) (s)."""
         self.ipar[K.I_ISO] = 1
         self.par[K.P_TARGET:K.P_TARGET + 3] = float(pressure)
         self.par[K.P_TAU] = float(tau)
         self.par[K.P_RATECAP] = float(rate_cap)
+
+    @property
+    def control_floor(self) -> float:
+        """Floor of the control response time τ', in sound-crossing times of the cell (0 = none)."""
+        return float(self.par[K.P_TAUC])
+
+    @control_floor.setter
+    def control_floor(self, crossings: float) -> None:
+        crossings = float(crossings)
+        if not crossings >= 0.0:
+            raise InputError(f"md: control floor must be >= 0 sound-crossing times, got {crossings!r}")
+        self.par[K.P_TAUC] = crossings
 
     def set_axis_control(self, stress, controlled, rates, tau: float, rate_cap: float) -> None:
         """Per-axis control: stress-controlled axes (bool (3,)) follow targets ``stress`` (3,) Pa

@@ -145,6 +145,7 @@ class Run:
         self.phase = -1  # index of the phase being run
         self.resume_phase = -1
         self.resume_steps = 0
+        self.resume_setup = False  # True: the resume phase starts afresh (after a shared stage)
         self.last_check: Check | None = None
         self._last_ckpt = _time.monotonic()
         self.results: dict = {}
@@ -164,6 +165,19 @@ class Run:
         self.resume_steps = int(st["phase_steps"])
         self.results = dict(st.get("results", {}))
 
+    def stage_dict(self) -> dict:
+        """The run between two phases (engine and log): what :meth:`start_after` continues from."""
+        return {"engine": self.engine.state_dict(), "phases": self.phase + 1, "log": self.log}
+
+    def start_after(self, stage: dict) -> None:
+        """Continue from a :meth:`stage_dict` of a run whose first ``stage['phases']`` phases
+        are this run's: those are skipped, the next one starts with its set-up."""
+        self.engine = Engine.from_state_dict(stage["engine"])
+        self.log = {k: list(v) for k, v in stage["log"].items()}
+        self.resume_phase = int(stage["phases"])
+        self.resume_steps = 0
+        self.resume_setup = True
+
     def save_checkpoint(self, phase_steps: int) -> None:
         if self.checkpoint is None:
             return
@@ -182,7 +196,7 @@ class Run:
         if self.phase < self.resume_phase:
             return False, -1
         if self.phase == self.resume_phase:
-            return False, self.resume_steps
+            return self.resume_setup, self.resume_steps
         return True, 0
 
     def loop(self, name: str, target: float, stop, max_steps: int, steps_done: int = 0,
@@ -318,7 +332,7 @@ def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | Non
             eng.par[K.P_RATECAP] = s.inertia / ti
         far = c.pressure < s.far_pressure * pressure
         eng.par[K.P_TAU] = 1e-9 * ti if far else _tau(s, law) * ti
-        eng.par[K.P_TAUC] = 0.0 if far else 2.0
+        eng.control_floor = 0.0 if far else eng.CONTROL_FLOOR
         # time step follows the overlaps
         eng.set_dt(_dt(eng, s, pressure))
         return abs(c.pressure / pressure - 1.0) < 0.02 and c.kinetic < 1e-2
@@ -388,14 +402,18 @@ STATES = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3}
 def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, seed=0, mu: float = 0.3,
                   material: Material | None = None, diameter: float = 1e-3, settings: Settings | None = None,
                   progress=True, checkpoint=None, checkpoint_interval: float = 60.0,
-                  return_run: bool = False, **overrides) -> Packing:
+                  return_run: bool = False, assembly=None, **overrides) -> Packing:
     """An equilibrated isotropic packing made by recipe A, B, C or D (docs/science.md §3).
 
     A: frictionless assembly; B: μ0 = 0.02; C: A dilated ×1.005, mixed at constant volume,
     recompressed with μ; D: μ0 = μ.  Final friction ``mu`` (0.3), pressure ``pressure``
     (Pa), ``n`` glass beads of diameter ``diameter`` (m; results scale-free).  Deterministic
     for a ``seed``.  ``checkpoint``: a path; an existing checkpoint of the same run is
-    resumed.  Raises ConvergenceError (``.packing`` = best state) if the criteria are not met.
+    resumed.  ``assembly`` (A and C only): a path for the frictionless assembly the two
+    recipes share (compaction and equilibration with μ0 = 0, same seed): continued from when
+    it holds that stage of the same run, written when this run passes it; the packing is
+    the same bit for bit either way.  Raises ConvergenceError (``.packing`` = best state) if
+    the criteria are not met.
     """
     state = str(state).upper()
     if state not in STATES:
@@ -418,6 +436,16 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     t0 = _time.process_time()
     run = Run(None, s, progress=progress, checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
               final_frictionless=is_frictionless(final_law), meta=meta)
+    shared = _assembly(assembly, state, meta)
+    if shared is not None and run.engine is None and shared.exists():
+        stage = load_checkpoint(shared)
+        if stage.get("meta") != _assembly_meta(meta):
+            raise InputError(f"{shared}: assembly belongs to another run ({stage.get('meta')}); "
+                             "remove it or change the path")
+        run.start_after(stage)
+        meta_extra = {"assembly": f"continued from {shared}"}
+    else:
+        meta_extra = {}
     rng_gas, rng_mix = (np.random.default_rng(x) for x in np.random.SeedSequence(seed).spawn(2))
     if run.engine is None:
         gas = random_gas(n, s.phi_gas, diameter, rng_gas, material.density, final_law)
@@ -432,6 +460,9 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     law0 = final_law.with_friction(mu0)
     compact(run, "compact", pressure, law0)
     equilibrate(run, "equilibrate", pressure, law0)
+    if shared is not None and not shared.exists() and run.resume_phase <= run.phase:
+        # the engine stands exactly at the end of the shared stage (not resumed past it)
+        save_checkpoint(shared, {"meta": _assembly_meta(meta), **run.stage_dict()})
     if state == "C":
         mix(run, "mix", 1.005, pressure, rng_mix)
         compact(run, "recompact", pressure, final_law)
@@ -441,10 +472,24 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     pack = _final_packing(run, material.with_law(final_law), c, pressure, {
         "made_by": "quasistatic.md.prepare_state", "state": state, "mu0": mu0, "mu": mu, "seed": seed,
         "pressure_target": float(pressure), "n": n, "settings": s.to_dict(), "cpu_seconds_this_process": cpu,
+        **meta_extra,
     })
     if return_run:
         return pack, run
     return pack
+
+
+def _assembly(path, state: str, meta: dict) -> Path | None:
+    if path is None:
+        return None
+    if state not in ("A", "C"):
+        raise InputError(f"assembly: only states A and C share a frictionless assembly, not {state}")
+    return Path(path)
+
+
+def _assembly_meta(meta: dict) -> dict:
+    """What fixes the frictionless assembly: everything of the run but the recipe."""
+    return {"stage": "frictionless assembly", **{k: v for k, v in meta.items() if k != "state"}}
 
 
 def _final_packing(run: Run, material: Material, c: Check, target: float, meta: dict) -> Packing:

@@ -243,9 +243,9 @@ def _relax(run: Run, name: str, pressure: float, targets, axes, rates, criteria:
         eng.set_dt(_dt(eng, s, pressure))
         eng.set_fire(True, s.fire_dt_max)
         eng.set_axis_control(targets, controlled, rates, tau, rate_cap)
-    tauc = float(eng.par[K.P_TAUC])
+    tauc = eng.control_floor
     if floor is not None:
-        eng.par[K.P_TAUC] = floor
+        eng.control_floor = floor
     max_steps = int(max_times * ti / eng.dt)
 
     def stop(c, _done):
@@ -263,7 +263,7 @@ def _relax(run: Run, name: str, pressure: float, targets, axes, rates, criteria:
     score = (lambda c: max(axis_errors(criteria, c, targets, axes).values())) if score_best else None
     c, ok = _loop(run, name, pressure, stop, advance, max_steps, done, row, score)
     eng.set_fire(False)
-    eng.par[K.P_TAUC] = tauc
+    eng.control_floor = tauc
     run.results[key] = ok
     return c, ok
 
@@ -424,7 +424,7 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
     _add_fields(run)
     fr = run.final_frictionless
     ti = run.engine.inertial_time(pressure)
-    run.results.setdefault("tauc0", float(run.engine.par[K.P_TAUC]))
+    run.results.setdefault("tauc0", run.engine.control_floor)
     iso = (pressure, pressure, pressure)
     # equilibrations (consolidation, holds) use the strong damping of Settings.zeta whatever
     # the loading's: damping only serves to reach the static state (with ζ = 0.05 a hold
@@ -481,13 +481,13 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
                 eng.set_dt(_dt(eng, s, pressure))
                 eng.set_axis_control((pressure, pressure, 0.0), (True, True, False), (0.0, 0.0, -rate), 0.0, cap)
                 run.results["loading_started"] = True
-            eng.par[K.P_TAUC] = sound_floor
+            eng.control_floor = sound_floor
 
             def reached(c, d, target=target):
                 return 1.0 - run.engine.H[AXIAL, AXIAL] / h0[AXIAL] >= target
 
             _loop(run, name, pressure, reached, advance, 10**15, done, load_row)
-            run.engine.par[K.P_TAUC] = run.results["tauc0"]
+            run.engine.control_floor = run.results["tauc0"]
         # ---- hold and save
         _hold(run, k, target, pressure, h0, hold, hold_inertial_times, fr, creep_kw)
 
