@@ -160,6 +160,14 @@ def write_data(path: Path, gas, v) -> None:
 
 
 # ------------------------------------------------------------------ LAMMPS input
+#: friction of the assembly per recipe (prepare_state's STATES, D at μ); B and A end, as in
+#: prepare_state, by switching to μ = 0.3, which leaves their equilibrated states in
+#: equilibrium (the Coulomb cone only widens), so the LAMMPS run stops at the assembly
+MU0 = {"A": 0.0, "B": 0.02, "D": 0.3}
+#: typical Φ, z of each state at 10 kPa (the controller's affine modulus: docs/md.md)
+TYPICAL = {"A": (0.636, 6.07), "B": (0.628, 5.79), "D": (0.59, 4.6)}
+
+
 def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_damping: float = 0.0) -> dict:
     """Every number of the LAMMPS input, from our Settings and the glass law."""
     from quasistatic.md import Settings
@@ -168,7 +176,7 @@ def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_dampin
     s = Settings()
     law = Material.glass().law
     rho_s = Material.glass().density
-    mu = 0.3 if state == "D" else 0.0
+    mu = MU0[state]
     frictionless = mu == 0.0
     zeta = s.zeta if frictionless else s.zeta_frictional
     tau = s.tau if frictionless else s.tau_frictional
@@ -183,7 +191,7 @@ def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_dampin
     dt = s.dt_fraction * math.pi * math.sqrt(0.5 * m / kn)
     # affine bulk modulus at P* (controller gain): B = Σ K_N L² / (9V), K_N = (3/2) F/h, at the
     # mean force F̄ = π P d² / (Φ z) with the typical Φ, z of the state
-    phi, z = (0.636, 6.07) if frictionless else (0.59, 4.6)
+    phi, z = TYPICAL[state]
     fbar = math.pi * pressure * d * d / (phi * z)
     hbar = (fbar / kh) ** (2.0 / 3.0)
     vol = n * math.pi / 6.0 * d**3 / phi
@@ -391,6 +399,31 @@ def run_ours(state: str, n: int, seed: int) -> dict:
     milestones = {f"phi_{x:g}": (int(log["step"][np.argmax(log["phi"] >= x)]) if (log["phi"] >= x).any() else None)
                   for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6)}
     milestones["compact_end"] = int(log["step"][log["phase"] == 0].max())
+    return _ours_record(pack, state, seed, cpu, milestones, load0)
+
+
+def ours_from_study(folder: Path, state: str, seed: int) -> dict:
+    """Our side from a study file (``quasistatic study``): its first packing, with the CPU
+    seconds of its preparation (``cpu_seconds``: over all processes; files made before that
+    field existed carry only ``cpu_seconds_this_process``, which is the whole preparation
+    only if it was not resumed: recorded as such)."""
+    from quasistatic.io import load
+
+    path = Path(folder) / f"{state}_seed{seed}.h5"
+    pack = load(path, 0)
+    m = pack.metadata
+    key = "cpu_seconds" if "cpu_seconds" in m else "cpu_seconds_this_process"
+    r = _ours_record(pack, state, seed, float(m[key]), None, None)
+    r.update(source_file=str(path), cpu_field=key)
+    return r
+
+
+def _ours_record(pack, state: str, seed: int, cpu: float, milestones, load0) -> dict:
+    from quasistatic.backbone import coordination_backbone, rattlers
+    from quasistatic.contacts import find_contacts
+    from quasistatic.equilibrium import equilibrium_report
+
+    n = pack.n
     rep = equilibrium_report(pack)
     c = find_contacts(pack)
     ratt = rattlers(c, pack.n, False)
@@ -402,7 +435,7 @@ def run_ours(state: str, n: int, seed: int) -> dict:
                       "pressure_Pa": rep.pressure, "pressure_error": rep.pressure / PRESSURE - 1.0,
                       "is_equilibrium_1e-4": bool(rep.is_equilibrium(1e-4) and abs(rep.pressure / PRESSURE - 1) < 1e-4),
                       "rattler_fraction": rep.rattler_fraction, "n_contacts": rep.n_contacts},
-            "load_average_start": load0, "load_average_end": os.getloadavg()[0]}
+            "load_average_start": load0, "load_average_end": os.getloadavg()[0] if load0 is not None else None}
 
 
 def partial_run(path: Path) -> dict:
@@ -520,6 +553,8 @@ def main(argv=None) -> int:
     ap.add_argument("--states", default="D,A")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--ours", action="store_true", help="also run prepare_state (our side)")
+    ap.add_argument("--ours-from", default=None, metavar="DIR",
+                    help="our side from the study files DIR/<state>_seed<seed>.h5 instead of a new run")
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--max-steps", type=int, default=3_000_000, help="cap of each press/berendsen stage")
     ap.add_argument("--lmp", default="lmp")
@@ -534,8 +569,9 @@ def main(argv=None) -> int:
     runs_file = out.parent / (out.name + "_runs.jsonl")
     if not args.report:
         for state in [s.strip().upper() for s in args.states.split(",") if s.strip()]:
-            if state not in ("A", "D"):
-                raise SystemExit(f"--states: A or D, got {state}")
+            if state not in MU0:
+                raise SystemExit(f"--states: {', '.join(MU0)}, got {state} (C starts with A's assembly: "
+                                 "its cost is bounded below by A's)")
             recs = []
             if not args.no_lammps:
                 r = run_lammps(state, args.n, args.seed, args.max_steps, args.lmp,
@@ -544,6 +580,8 @@ def main(argv=None) -> int:
                 recs.append(r)
             if args.ours:
                 recs.append(run_ours(state, args.n, args.seed))
+            if args.ours_from:
+                recs.append(ours_from_study(Path(args.ours_from), state, args.seed))
             for r in recs:
                 r["date"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
                 print(f"{r['code']:>11s} {state} N={args.n}: CPU {r['cpu_s']:.1f} s, {r['steps']} steps, "

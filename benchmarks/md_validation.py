@@ -57,7 +57,8 @@ def main(argv=None) -> int:
                          "core_force_residual": rep.force_residual})
         m0 = series[0].metadata
         recs.append({"state": state, "seed": int(seed), "n": series[0].n, "path": path,
-                     "prepare_cpu_s": m0.get("cpu_seconds_this_process"), "settings": m0.get("settings")})
+                     "prepare_cpu_s": m0.get("cpu_seconds", m0.get("cpu_seconds_this_process")),
+                     "prepare_cpu_all_processes": "cpu_seconds" in m0, "settings": m0.get("settings")})
     out = Path(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(),
             "quasistatic": quasistatic.__version__, "study_dir": str(args.dir)}
@@ -76,10 +77,14 @@ def main(argv=None) -> int:
         cpu = r["prepare_cpu_s"]
         lines.append(f"| {r['state']} | {r['seed']} | {r['n']} | {q['phi']:.4f} | {_inside(q['phi'], pr)} | "
                      f"{q['zstar']:.3f} | {_inside(q['zstar'], zr)} | {q['rattler_fraction']:.3f} | "
-                     f"{q['core_force_residual']:.1e} | {cpu:.0f} |" if cpu is not None else
+                     f"{q['core_force_residual']:.1e} | {cpu:.0f}{'' if r['prepare_cpu_all_processes'] else ' †'} |"
+                     if cpu is not None else
                      f"| {r['state']} | {r['seed']} | {r['n']} | {q['phi']:.4f} | {_inside(q['phi'], pr)} | "
                      f"{q['zstar']:.3f} | {_inside(q['zstar'], zr)} | {q['rattler_fraction']:.3f} | "
                      f"{q['core_force_residual']:.1e} |  |")
+    if not all(r["prepare_cpu_all_processes"] for r in recs):
+        lines += ["", "† a file made before the CPU time was summed over the processes of a run: the CPU "
+                  "seconds of the process that finished it (for a run resumed from a checkpoint, its share only)."]
     lines += ["", "## Contrasts (issue 3: C − D ≥ 0.015, z*(A) − z*(C) ≥ 1)", "",
               "| seed | Φ(C) − Φ(D) | z*(A) − z*(C) |", "|---|---|---|"]
     for k in sorted({r["seed"] for r in recs}):

@@ -79,6 +79,8 @@ def test_checkpoint_resume_gives_the_same_state(tmp_path, state_d):
         prepare_state("D", n=N, pressure=P, seed=5, progress=_Kill(40), checkpoint=ckpt, checkpoint_interval=0.0)
     assert ckpt.exists()
     resumed = prepare_state("D", n=N, pressure=P, seed=5, progress=False, checkpoint=ckpt)
+    # the CPU time counts the killed process's work up to its checkpoint
+    assert resumed.metadata["cpu_seconds"] > resumed.metadata["cpu_seconds_this_process"]
     # the checkpoint holds the full state (neighbour list and springs included): bit for bit
     np.testing.assert_array_equal(resumed.positions, state_d.positions)
     np.testing.assert_array_equal(resumed.contact_forces.normal_force, state_d.contact_forces.normal_force)
@@ -94,6 +96,8 @@ def test_a_and_c_share_the_frictionless_assembly(tmp_path):
     assert shared.exists() and "assembly" not in a.metadata
     c = prepare_state("C", assembly=shared, **kw)
     assert c.metadata["assembly"].startswith("continued from")
+    # C's CPU time includes the assembly's, made by another run
+    assert c.metadata["cpu_seconds"] > c.metadata["cpu_seconds_this_process"]
     # continuing from the stored stage changes nothing, bit for bit, for either recipe
     for state, made in (("C", c), ("A", a)):
         alone = prepare_state(state, **kw)

@@ -149,8 +149,16 @@ class Run:
         self.last_check: Check | None = None
         self._last_ckpt = _time.monotonic()
         self.results: dict = {}
+        self._cpu0 = _time.process_time()
+        self._cpu_before = 0.0  # CPU seconds of earlier processes (checkpoint, shared stage)
         if self.checkpoint is not None and self.checkpoint.exists():
             self._resume()
+
+    @property
+    def cpu_seconds(self) -> float:
+        """CPU seconds of the run so far, over all the processes that made it (the work lost
+        after a process's last checkpoint is not counted: it is redone)."""
+        return self._cpu_before + _time.process_time() - self._cpu0
 
     # --------------------------------------------------------------- checkpoints
     def _resume(self) -> None:
@@ -164,10 +172,12 @@ class Run:
         self.resume_phase = int(st["phase"])
         self.resume_steps = int(st["phase_steps"])
         self.results = dict(st.get("results", {}))
+        self._cpu_before = float(st.get("cpu_seconds", 0.0))
 
     def stage_dict(self) -> dict:
         """The run between two phases (engine and log): what :meth:`start_after` continues from."""
-        return {"engine": self.engine.state_dict(), "phases": self.phase + 1, "log": self.log}
+        return {"engine": self.engine.state_dict(), "phases": self.phase + 1, "log": self.log,
+                "cpu_seconds": self.cpu_seconds}
 
     def start_after(self, stage: dict) -> None:
         """Continue from a :meth:`stage_dict` of a run whose first ``stage['phases']`` phases
@@ -177,13 +187,14 @@ class Run:
         self.resume_phase = int(stage["phases"])
         self.resume_steps = 0
         self.resume_setup = True
+        self._cpu_before += float(stage.get("cpu_seconds", 0.0))
 
     def save_checkpoint(self, phase_steps: int) -> None:
         if self.checkpoint is None:
             return
         save_checkpoint(self.checkpoint, {
             "meta": self.meta, "engine": self.engine.state_dict(), "phase": self.phase,
-            "phase_steps": phase_steps, "log": self.log, "results": self.results,
+            "phase_steps": phase_steps, "log": self.log, "results": self.results, "cpu_seconds": self.cpu_seconds,
         })
         self._last_ckpt = _time.monotonic()
 
@@ -472,7 +483,7 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     pack = _final_packing(run, material.with_law(final_law), c, pressure, {
         "made_by": "quasistatic.md.prepare_state", "state": state, "mu0": mu0, "mu": mu, "seed": seed,
         "pressure_target": float(pressure), "n": n, "settings": s.to_dict(), "cpu_seconds_this_process": cpu,
-        **meta_extra,
+        "cpu_seconds": run.cpu_seconds, **meta_extra,
     })
     if return_run:
         return pack, run
@@ -539,7 +550,11 @@ def compress_isotropic(packing: Packing, pressures, *, settings: Settings | None
             out.append(run.results[key])
             continue
         meta_p = dict(packing.metadata)
-        meta_p.update({"made_by": "quasistatic.md.compress_isotropic", "pressure_target": p, "path": pressures})
+        # CPU of the path so far (over processes); the preparation's stays under prepare_*
+        meta_p = {**{k: v for k, v in meta_p.items() if not k.startswith("cpu_seconds")},
+                  **{f"prepare_{k}": v for k, v in meta_p.items() if k.startswith("cpu_seconds")}}
+        meta_p.update({"made_by": "quasistatic.md.compress_isotropic", "pressure_target": p, "path": pressures,
+                       "cpu_seconds": run.cpu_seconds})
         pk = _final_packing(run, packing.material, c, p, meta_p)
         run.results[key] = pk
         out.append(pk)
