@@ -42,6 +42,8 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(HERE))
 
+from _common import reset_peak, status_bytes  # noqa: E402
+
 DEFAULT_SIZES = "1000,4000"
 FULL_SIZES = "1000,4000,16000,64000,100000"
 CONFIGS = ("cholmod:default", "cholmod:amd", "cholmod:metis", "cholmod:nesdis", "splu:default")
@@ -49,24 +51,7 @@ STAGES = ("contacts", "assembly", "reduction", "factorization", "solve")
 AIMS = {4000: 1.0, 100000: 60.0}
 
 
-# -- memory probes (Linux) ------------------------------------------------------------
-def _status(key: str) -> int:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(key + ":"):
-                return int(line.split()[1]) * 1024
-    return 0
-
-
-def _reset_peak() -> bool:
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
-
-
+# -- measurement (memory probes: _common, Linux) -----------------------------------------
 def _cpu() -> float:
     """CPU time (user + system, all threads) of this process, s."""
     import resource
@@ -82,8 +67,8 @@ class Stage:
         self.out, self.name = out, name
 
     def __enter__(self):
-        self.reset = _reset_peak()
-        self.rss0 = _status("VmRSS")
+        self.reset = reset_peak()
+        self.rss0 = status_bytes("VmRSS")
         self.c0 = _cpu()
         self.t0 = time.perf_counter()
         return self
@@ -91,7 +76,7 @@ class Stage:
     def __exit__(self, *exc):
         dt = time.perf_counter() - self.t0
         cpu = _cpu() - self.c0
-        peak = _status("VmHWM")
+        peak = status_bytes("VmHWM")
         self.out[self.name] = {"seconds": dt, "cpu_seconds": cpu, "peak_rss_bytes": peak, "rss_before_bytes": self.rss0,
                                "peak_increment_bytes": max(peak - self.rss0, 0), "peak_reset": self.reset}
         partial = os.environ.get("QS_BENCH_PARTIAL")
@@ -646,6 +631,18 @@ def plot(path: Path, rows, fits):
     plt.close(fig)
 
 
+def write_results(out: Path, tag: str, runs: list[dict], info: dict, packings: dict, argv) -> tuple[list, dict]:
+    """Summarise the runs and fit the exponents; write OUT/TAG.json (machine, packings, summary,
+    fits, every run) and OUT/TAG.md.  Returns (summary rows, fits) for the plot."""
+    rows = summarise(runs)
+    fits = fit_exponents(rows)
+    (out / f"{tag}.json").write_text(json.dumps(
+        {"machine": info, "argv": argv, "packings": {str(k): v for k, v in sorted(packings.items())},
+         "summary": rows, "fits": fits, "runs": runs}, indent=1, default=str))
+    write_markdown(out / f"{tag}.md", rows, fits, info, packings, argv)
+    return rows, fits
+
+
 def symbolic_driver(args, sizes, out, cache, mk):
     path_out = out / "core_symbolic.json"
     res = json.loads(path_out.read_text()) if path_out.exists() and not args.fresh else {}
@@ -730,12 +727,7 @@ def main(argv=None):
             path = mk.cache_path(n, 1, cache, True if args.tiled else None)
             if path.exists():
                 packings[n] = _load(path).metadata
-        rows = summarise(runs)
-        fits = fit_exponents(rows)
-        (out / f"{args.tag}.json").write_text(json.dumps(
-            {"machine": info, "argv": argv, "packings": {str(k): v for k, v in sorted(packings.items())},
-             "summary": rows, "fits": fits, "runs": runs}, indent=1, default=str))
-        write_markdown(out / f"{args.tag}.md", rows, fits, info, packings, argv)
+        rows, fits = write_results(out, args.tag, runs, info, packings, argv)
         plot(out / f"{args.tag}.png", rows, fits)
     for n in sizes:
         tiled = True if args.tiled else None
@@ -765,12 +757,7 @@ def main(argv=None):
                     if cfg.startswith("splu"):
                         splu_stopped_at = n
                     break
-        rows = summarise(runs)
-        fits = fit_exponents(rows)
-        (out / f"{args.tag}.json").write_text(json.dumps(
-            {"machine": info, "argv": argv, "packings": {str(k): v for k, v in sorted(packings.items())},
-             "summary": rows, "fits": fits, "runs": runs}, indent=1, default=str))
-        write_markdown(out / f"{args.tag}.md", rows, fits, info, packings, argv)
+        rows, fits = write_results(out, args.tag, runs, info, packings, argv)
         if any(r["status"] == "ok" for r in rows):
             plot(out / f"{args.tag}.png", rows, fits)
     print(f"wrote {out / args.tag}.json, .md, .png")

@@ -70,6 +70,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from _common import cpu_model  # noqa: E402
+
 RESULTS = HERE / "results"
 PRESSURE = 1e4
 CHUNK = 50  # steps between updates of the strain rate and checks of the criteria
@@ -472,21 +476,13 @@ def machine(lmp: str) -> dict:
 
     import quasistatic
 
-    cpu = "unknown"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     try:
         head = subprocess.run([lmp, "-h"], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"}).stdout
         m = re.search(r"Large-scale Atomic/Molecular Massively Parallel Simulator - (.*)", head)
         lver = m.group(1).strip() if m else "unknown"
     except OSError:
         lver = None
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
             "numba": numba.__version__, "quasistatic": quasistatic.__version__, "lammps": lver}
 
 

@@ -76,7 +76,7 @@ def tile(pack, reps):
 
 def cmd_perf(args) -> int:
     from quasistatic.equilibrium import equilibrium_report
-    from quasistatic.md.triaxial import phase_cpu, triaxial_compression
+    from quasistatic.md.triaxial import phase_cpu, triaxial_compression, work_steps
 
     reps = [int(x) for x in args.tile.split(",")]
     for label, pack in _packings(args).items():
@@ -87,12 +87,12 @@ def cmd_perf(args) -> int:
         res = triaxial_compression(big, args.pressure, to=args.to, inertia_number=args.inertia,
                                    progress=not args.quiet)
         cpu = time.process_time() - t0
-        steps_load = _steps(res.record, 1)
+        steps_load = work_steps(res.record, 1)
         cpu_load = phase_cpu(res.record, 1)  # the loading phases alone (their CPU clock column)
         strain = float(res.loading()["eps_a"][-1])
         rec = {"label": label, "n": big.n, "tile": reps, "core_force_residual_tiled": rep.force_residual,
                "pressure": args.pressure, "inertia_number": args.inertia, "to": args.to, "strain": strain,
-               "cpu_s": cpu, "cpu_s_loading": cpu_load, "steps": _steps(res.record), "steps_loading": steps_load,
+               "cpu_s": cpu, "cpu_s_loading": cpu_load, "steps": work_steps(res.record), "steps_loading": steps_load,
                "cpu_s_per_unit_strain_loading": cpu_load / strain,
                "us_per_particle_step_loading": 1e6 * cpu_load / (steps_load * big.n),
                "load_average_start": load0, "load_average_end": os.getloadavg()[0], **_machine()}
@@ -124,20 +124,8 @@ def _packings(args) -> dict:
             for st in args.prepare.split(",") for seed in (int(x) for x in args.seeds.split(","))}
 
 
-def _steps(record, kind=None) -> int:
-    """Steps done in the phases of a record (of ``kind`` only, if given): sum over phases of
-    the step range (the engine's own counter goes back after each hold)."""
-    kinds, phase, step = (np.asarray(record[k]) for k in ("kind", "phase", "step"))
-    total = 0
-    for p in np.unique(phase):
-        sel = phase == p
-        if kind is None or kinds[sel][0] == kind:
-            total += int(step[sel].max() - step[sel].min())
-    return total
-
-
 def cmd_run(args) -> int:
-    from quasistatic.md.triaxial import path_moduli, phase_cpu, triaxial_compression
+    from quasistatic.md.triaxial import path_moduli, phase_cpu, triaxial_compression, work_steps
 
     save_at = [float(x) for x in args.save_at.split(",")] if args.save_at else []
     for label, pack in _packings(args).items():
@@ -146,7 +134,7 @@ def cmd_run(args) -> int:
         res = triaxial_compression(pack, args.pressure, to=args.to, inertia_number=args.inertia, save_at=save_at,
                                    progress=not args.quiet)
         cpu = time.process_time() - t0
-        steps, steps_load = _steps(res.record), _steps(res.record, 1)
+        steps, steps_load = work_steps(res.record), work_steps(res.record, 1)
         cpu_load = phase_cpu(res.record, 1)
         rec = {"label": label, "state": label[0], "n": pack.n, "seed": pack.metadata.get("seed"),
                "start_phi": pack.packing_fraction, "start_zstar": pack.metadata.get("zstar"),

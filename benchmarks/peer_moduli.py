@@ -59,6 +59,10 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_
 import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from _common import cpu_model  # noqa: E402
+
 CACHE = Path(os.environ.get("QS_BENCH_CACHE", HERE / ".cache")) / "peer"
 RESULTS = HERE / "results"
 SHRINK = 0.9  # radius factor of a rattler that still touches a grain (overlaps are ~1e-4 d)
@@ -361,15 +365,7 @@ def machine() -> dict:
     import quasistatic
     from quasistatic.linalg import backend_versions
 
-    cpu = "unknown"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    out = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+    out = {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
            "quasistatic": quasistatic.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
            "numba": numba.__version__, **backend_versions()}
     for mod, name in (("jax", "jax"), ("jaxlib", "jaxlib"), ("jax_md", "jax-md"), ("matscipy", "matscipy"),

@@ -52,29 +52,15 @@ from quasistatic.elasticity import isotropic_projection  # noqa: E402
 from quasistatic.laws import is_frictionless  # noqa: E402
 from quasistatic.linalg import backend_versions, pcg  # noqa: E402
 
+from _common import cpu_model, reset_peak, status_bytes  # noqa: E402
+
 TOLERANCES = (1e-4, 1e-6, 1e-8, 1e-10, 1e-12)
 ORDERINGS = ("nesdis", "metis", "amd")
 #: error below which a configuration meets the accuracy asked of the default (B and G, relative)
 TARGET = 1e-6
 
 
-# -- measurement helpers ---------------------------------------------------------------
-def _status(key: str) -> int:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(key + ":"):
-                return int(line.split()[1]) * 1024
-    return 0
-
-
-def _reset_peak() -> None:
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-    except OSError:
-        pass
-
-
+# -- measurement helpers (memory probes: _common) ------------------------------------------
 class Meter:
     """CPU time (process_time: all threads) and peak RSS above ``base`` (bytes) of a block."""
 
@@ -82,9 +68,9 @@ class Meter:
         self.base = base
 
     def __enter__(self):
-        _reset_peak()
+        reset_peak()
         if self.base is None:
-            self.base = _status("VmRSS")
+            self.base = status_bytes("VmRSS")
         self.t0 = time.process_time()
         self.w0 = time.perf_counter()
         return self
@@ -92,18 +78,12 @@ class Meter:
     def __exit__(self, *exc):
         self.cpu = time.process_time() - self.t0
         self.wall = time.perf_counter() - self.w0
-        self.peak = max(_status("VmHWM") - self.base, 0)
+        self.peak = max(status_bytes("VmHWM") - self.base, 0)
         return False
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
             **backend_versions(), "quasistatic": q.__version__,
             "env_threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
 

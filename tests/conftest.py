@@ -61,6 +61,25 @@ def relaxed_packing(n: int, phi: float, seed: int, steps: int = 600, law=None):
     return q.Packing(pos, radii, q.Box.cubic(length), q.Material(law or q.Linear(1e4, mu=0.3)))
 
 
+def interrupting_progress(after: int):
+    """An MD progress display (quasistatic.md.Progress, silent) that raises KeyboardInterrupt
+    at its ``after``-th call: a run killed at a known point, for checkpoint/resume tests.
+    quasistatic.md is imported here, not at the top, so that tests without MD do not load numba."""
+    from quasistatic.md import Progress
+
+    class _Kill(Progress):
+        def __init__(self):
+            super().__init__(False)
+            self.calls = 0
+
+        def __call__(self, *args, **kwargs):
+            self.calls += 1
+            if self.calls == after:
+                raise KeyboardInterrupt
+
+    return _Kill()
+
+
 @pytest.fixture
 def fcc_disordered():
     return disordered_fcc()

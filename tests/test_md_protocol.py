@@ -5,11 +5,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import interrupting_progress
 
 from quasistatic import Box, ConvergenceError, HertzMindlin, InputError, io
 from quasistatic.cli import main
 from quasistatic.equilibrium import equilibrium_report
-from quasistatic.md import Criteria, Engine, Progress, Settings, compress_isotropic, prepare_state
+from quasistatic.md import Criteria, Engine, Settings, compress_isotropic, prepare_state
 from quasistatic.md import _kernels as K
 
 # small and stiff enough to be fast: κ = (E/P)^(2/3) ≈ 1700 at 1 MPa
@@ -60,23 +61,11 @@ def test_deterministic_for_a_seed(state_d):
     assert not np.allclose(other.positions[:5], state_d.positions[:5])
 
 
-class _Kill(Progress):
-    """Progress display that interrupts the run after ``after`` checks (a killed process)."""
-
-    def __init__(self, after):
-        super().__init__(False)
-        self.after, self.calls = after, 0
-
-    def __call__(self, *args, **kwargs):
-        self.calls += 1
-        if self.calls == self.after:
-            raise KeyboardInterrupt
-
-
 def test_checkpoint_resume_gives_the_same_state(tmp_path, state_d):
     ckpt = tmp_path / "run.ckpt"
     with pytest.raises(KeyboardInterrupt):
-        prepare_state("D", n=N, pressure=P, seed=5, progress=_Kill(40), checkpoint=ckpt, checkpoint_interval=0.0)
+        prepare_state("D", n=N, pressure=P, seed=5, progress=interrupting_progress(40), checkpoint=ckpt,
+                      checkpoint_interval=0.0)
     assert ckpt.exists()
     resumed = prepare_state("D", n=N, pressure=P, seed=5, progress=False, checkpoint=ckpt)
     # the CPU time counts the killed process's work up to its checkpoint

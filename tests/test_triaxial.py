@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import interrupting_progress
 
 import quasistatic as q
 from quasistatic import io
@@ -17,7 +18,7 @@ from quasistatic.cli import main
 from quasistatic.elasticity import elastic_tensor, triaxial_response
 from quasistatic.equilibrium import equilibrium_report
 from quasistatic.lattices import lattice, lattice_constant
-from quasistatic.md import Progress, prepare_state
+from quasistatic.md import prepare_state
 from quasistatic.md.triaxial import FIELDS, LOADING, friction_angle, path_moduli, triaxial_compression, triaxial_summary
 
 D = 1e-3
@@ -180,19 +181,6 @@ def test_loading_path_does_not_depend_on_the_saved_states(sample, test_run):
     assert len(plain.states) == 2
 
 
-class _Kill(Progress):
-    """Progress display that interrupts the run at its ``after``-th call (a killed process)."""
-
-    def __init__(self, after):
-        super().__init__(False)
-        self.after, self.calls = after, 0
-
-    def __call__(self, *args, **kwargs):
-        self.calls += 1
-        if self.calls == self.after:
-            raise KeyboardInterrupt
-
-
 def test_resume_from_checkpoint_gives_the_same_test(tmp_path, sample, test_run):
     """Killed during the first hold (the continuing state then lives in the checkpoint),
     resumed: the same record and states, bit for bit."""
@@ -202,8 +190,8 @@ def test_resume_from_checkpoint_gives_the_same_test(tmp_path, sample, test_run):
     after = first_hold + 20 + len(np.unique(phase[:first_hold]))  # checks + one extra display per finished phase
     ckpt = tmp_path / "t.ckpt"
     with pytest.raises(KeyboardInterrupt):
-        triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, save_at=[0.01], progress=_Kill(after),
-                             checkpoint=ckpt, checkpoint_interval=0.0)
+        triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, save_at=[0.01],
+                             progress=interrupting_progress(after), checkpoint=ckpt, checkpoint_interval=0.0)
     assert ckpt.exists()
     again = triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, save_at=[0.01], progress=False,
                                  checkpoint=ckpt)

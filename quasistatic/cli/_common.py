@@ -43,6 +43,14 @@ def packing_from_args(args) -> Packing:
     return packing
 
 
+def add_stiffness_options(parser) -> None:
+    """--no-prestress and --sliding: which stiffness matrix K the static analysis assembles."""
+    parser.add_argument("--no-prestress", dest="prestress", action="store_false",
+                        help="drop the geometric terms of the carried forces")
+    parser.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
+                        help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
+
+
 def add_law_option(parser, help_default: str = "the law stored in the file") -> None:
     parser.add_argument(
         "--law", type=parse_law, default=None, metavar="LAW",

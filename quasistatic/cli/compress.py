@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from ..errors import ConvergenceError, InputError
+from ._md import add_run_arguments, checkpoint_path, read_start
 
 
 def _pressures(text: str):
@@ -28,25 +28,20 @@ def add_parser(subparsers) -> None:
     p.add_argument("file", help="input HDF5 file (an equilibrated packing, e.g. from `quasistatic prepare`)")
     p.add_argument("--pressures", required=True, help="comma-separated pressures in Pa, e.g. 1e4,1e5,1e6,1e7,1e8")
     p.add_argument("--inertia", type=float, default=None, help="inertia-number cap (default 1e-3)")
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
-    p.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    add_run_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from .. import io
     from ..md import Settings, compress_isotropic
-    from ._common import read_any, table
+    from ._common import table
 
     pressures = _pressures(args.pressures)
-    pack = read_any(args.file)
-    if pack.contact_forces is None:
-        print(f"{args.file}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
+    pack = read_start(args.file)
     settings = Settings() if args.inertia is None else Settings(inertia=args.inertia)
     out = Path(args.output)
-    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
+    ckpt = checkpoint_path(args, announce=False)
     try:
         states, run_ = compress_isotropic(pack, pressures, settings=settings, progress=not args.quiet,
                                           checkpoint=ckpt, checkpoint_interval=args.checkpoint_interval,

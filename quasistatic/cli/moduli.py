@@ -8,7 +8,7 @@ from ..elasticity import elastic_tensor
 from ..equilibrium import equilibrium_report
 from ..errors import EquilibriumError, InputError
 from ..reduction import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
-from ._common import add_packing_arguments, packing_from_args, print_json
+from ._common import add_packing_arguments, add_stiffness_options, packing_from_args, print_json
 
 #: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
 REFUSE_RESIDUAL = 1e-2
@@ -20,10 +20,7 @@ def add_parser(sub) -> None:
                                    "averages, wave speeds, coordination.")
     add_packing_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-prestress", dest="prestress", action="store_false",
-                   help="drop the geometric terms of the carried forces")
-    p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
-                   help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
+    add_stiffness_options(p)
     p.add_argument("--solver", choices=METHODS, default="auto",
                    help=f"auto (default): CHOLMOD up to {AMG_ABOVE} reduced unknowns, multigrid CG above "
                         f"(block-Jacobi CG above {JACOBI_ABOVE} without pyamg); cholmod, splu (SciPy SuperLU), "

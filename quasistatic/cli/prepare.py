@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from ..errors import ConvergenceError, InputError
+from ..errors import InputError
+from ._md import add_run_arguments, best_state_saved, checkpoint_path
 
 
 def add_parser(subparsers) -> None:
@@ -25,10 +25,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--dt-fraction", type=float, default=None, help="time step / collision time (default 0.04)")
     p.add_argument("--max-inertial-times", type=float, default=None,
                    help="give up a phase after this many inertial times sqrt(m/(P d)) (default 3000)")
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
-    p.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    add_run_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -55,22 +52,13 @@ def run(args) -> int:
     from ..md import prepare_state
 
     out = Path(args.output)
-    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
-    if ckpt.exists() and not args.quiet:
-        print(f"resuming from checkpoint {ckpt}", file=sys.stderr)
-    try:
+    ckpt = checkpoint_path(args)
+    with best_state_saved(out):
         pack, run_ = prepare_state(
             args.state, n=args.n, pressure=args.pressure, seed=args.seed, mu=args.mu,
             settings=settings_from_args(args), progress=not args.quiet, checkpoint=ckpt,
             checkpoint_interval=args.checkpoint_interval, return_run=True,
         )
-    except ConvergenceError as err:
-        best = getattr(err, "packing", None)
-        if best is not None:
-            bad = out.with_name(out.stem + ".unconverged.h5")
-            io.save(bad, best, log=getattr(err, "log", None), results={"convergence_error": {"message": str(err)}})
-            raise ConvergenceError(f"{err} -> best state saved to {bad}") from None
-        raise
     io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})
     ckpt.unlink(missing_ok=True)
     md = pack.metadata

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_packing_arguments, packing_from_args, print_json, table
+from ._common import add_packing_arguments, add_stiffness_options, packing_from_args, print_json, table
 
 
 def add_parser(sub) -> None:
@@ -18,10 +18,7 @@ def add_parser(sub) -> None:
     )
     add_packing_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-prestress", dest="prestress", action="store_false",
-                   help="drop the geometric terms of the carried forces")
-    p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
-                   help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
+    add_stiffness_options(p)
     p.add_argument("--modes", type=int, default=6, metavar="K",
                    help="lowest positive eigenpairs to report beyond the unstable and floppy ones (default 6)")
     p.add_argument("--method", choices=("auto", "both", "inertia", "eigsh"), default="auto",

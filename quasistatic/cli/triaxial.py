@@ -6,7 +6,8 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import ConvergenceError, InputError
+from ..errors import InputError
+from ._md import add_run_arguments, best_state_saved, checkpoint_path, read_start
 
 
 def strain_list(text: str, option: str) -> list[float]:
@@ -46,10 +47,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--zeta", type=float, default=0.98, help="normal damping during the test (default 0.98)")
     p.add_argument("--no-moduli", dest="moduli", action="store_false",
                    help="do not compute the tangent tensors of the saved states")
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
-    p.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    add_run_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -73,30 +71,19 @@ def run(args) -> int:
 
     from .. import io
     from ..md.triaxial import path_moduli, triaxial_compression
-    from ._common import read_any, table
+    from ._common import table
 
     check_rate_options(args)
     save_at = strain_list(args.save_at, "--save-at") if args.save_at else []
-    pack = read_any(args.file, index=args.index)
-    if pack.contact_forces is None:
-        print(f"{args.file}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
+    pack = read_start(args.file, index=args.index)
     out = Path(args.output)
-    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
-    if ckpt.exists() and not args.quiet:
-        print(f"resuming from checkpoint {ckpt}", file=sys.stderr)
+    ckpt = checkpoint_path(args)
     t0 = time.process_time()
-    try:
+    with best_state_saved(out):
         res = triaxial_compression(pack, args.pressure, to=args.to, strain_rate=args.strain_rate,
                                    inertia_number=args.inertia_number, save_at=save_at, zeta=args.zeta,
                                    hold=args.hold, progress=not args.quiet, checkpoint=ckpt,
                                    checkpoint_interval=args.checkpoint_interval)
-    except ConvergenceError as err:
-        best = getattr(err, "packing", None)
-        if best is not None:
-            bad = out.with_name(out.stem + ".unconverged.h5")
-            io.save(bad, best, log=getattr(err, "log", None), results={"convergence_error": {"message": str(err)}})
-            raise ConvergenceError(f"{err} -> best state saved to {bad}") from None
-        raise
     md_cpu = time.process_time() - t0
     results = {"triaxial": {**res.info, "summary": res.summary, "strains": res.strains}}
     if args.moduli:

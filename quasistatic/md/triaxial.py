@@ -114,23 +114,28 @@ def _add_fields(run: Run) -> None:
     run.cpu_start = _time.process_time()
 
 
-def work_steps(record: dict) -> int:
-    """MD steps done in all phases of a record (the engine's counter goes back when a
-    hold or a tangent-check amplitude restarts from a stored state)."""
-    phase, step = np.asarray(record["phase"]), np.asarray(record["step"])
-    return int(sum(step[phase == p].max() - step[phase == p].min() for p in np.unique(phase)))
-
-
-def phase_cpu(record: dict, kind: int | None = None) -> float:
-    """CPU seconds spent in the phases of a record (those of ``kind`` only, if given): the
-    sum over phases of the range of the ``cpu_s`` column (process time, resumed runs included)."""
-    phase, cpu, kinds = (np.asarray(record[k]) for k in ("phase", "cpu_s", "kind"))
+def phase_range(record: dict, column: str, kind: int | None = None) -> float:
+    """Sum over the phases of a record (those of ``kind`` only, if given) of the range of
+    ``column``: the work done when a column restarts with a phase (the engine's step counter
+    goes back when a hold or a tangent-check amplitude restarts from a stored state)."""
+    phase, values = np.asarray(record["phase"]), np.asarray(record[column])
+    kinds = np.asarray(record["kind"]) if kind is not None else None
     total = 0.0
     for p in np.unique(phase):
         sel = phase == p
         if kind is None or kinds[sel][0] == kind:
-            total += float(cpu[sel].max() - cpu[sel].min())
+            total += float(values[sel].max() - values[sel].min())
     return total
+
+
+def work_steps(record: dict, kind: int | None = None) -> int:
+    """MD steps done in all phases of a record (of ``kind`` only, if given)."""
+    return int(phase_range(record, "step", kind))
+
+
+def phase_cpu(record: dict, kind: int | None = None) -> float:
+    """CPU seconds spent in the phases of a record (process time, resumed runs included)."""
+    return phase_range(record, "cpu_s", kind)
 
 
 def _row(eng: Engine, c: Check, kind: int, pressure: float, h0, mean_stress, frictionless: bool) -> dict:

@@ -1,0 +1,57 @@
+"""Pieces shared by the MD subcommands (prepare, compress, triaxial): run options, the
+checkpoint next to the output, the starting state, the best state of a failed run."""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..errors import ConvergenceError
+
+
+def add_run_arguments(parser) -> None:
+    """--checkpoint, --checkpoint-interval, --quiet, -o/--output: how every MD command runs."""
+    parser.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
+    parser.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
+    parser.add_argument("--quiet", action="store_true", help="no progress display")
+    parser.add_argument("-o", "--output", required=True, help="output HDF5 file")
+
+
+def checkpoint_path(args, *, announce: bool = True) -> Path:
+    """--checkpoint, or OUTPUT.ckpt next to the output; with ``announce``, say on stderr
+    (unless --quiet) that an existing one will be resumed."""
+    out = Path(args.output)
+    ckpt = Path(args.checkpoint) if args.checkpoint else out.with_name(out.name + ".ckpt")
+    if announce and ckpt.exists() and not args.quiet:
+        print(f"resuming from checkpoint {ckpt}", file=sys.stderr)
+    return ckpt
+
+
+def read_start(path, index: int | None = None):
+    """The starting packing of an MD command; a note on stderr when it carries no contact
+    forces (the tangential springs then start at zero)."""
+    from ._common import read_any
+
+    pack = read_any(path, index=index)
+    if pack.contact_forces is None:
+        print(f"{path}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
+    return pack
+
+
+@contextmanager
+def best_state_saved(out: Path):
+    """Around an MD run writing ``out``: a ConvergenceError carrying the best state seen
+    (``err.packing``) saves it, with its log, to OUTPUT-stem.unconverged.h5 and is raised
+    again naming that file; one without a state passes through unchanged."""
+    try:
+        yield
+    except ConvergenceError as err:
+        best = getattr(err, "packing", None)
+        if best is None:
+            raise
+        from .. import io
+
+        bad = out.with_name(out.stem + ".unconverged.h5")
+        io.save(bad, best, log=getattr(err, "log", None), results={"convergence_error": {"message": str(err)}})
+        raise ConvergenceError(f"{err} -> best state saved to {bad}") from None
