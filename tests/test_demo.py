@@ -20,6 +20,13 @@ def test_demo_small(tmp_path, capsys):
     assert 0.5 < r.packing_fraction < 0.7 and r.shear_modulus > 0
 
 
+def test_demo_c_continues_from_a(tmp_path, capsys):
+    assert main(["demo", "--n", "40", "--states", "A,C", "--out", str(tmp_path), "--quiet", "--no-report"]) == 0
+    assert "it starts from A's frictionless assembly" in capsys.readouterr().out
+    assert load(tmp_path / "state_C.h5").metadata["assembly"].startswith("continued from")
+    assert not list(tmp_path.glob(".assembly*"))
+
+
 def test_demo_rejects_unknown_state(capsys):
     assert main(["demo", "--states", "E"]) == 2
     assert "unknown state" in capsys.readouterr().err

@@ -50,10 +50,16 @@ def run(args) -> int:
     out = Path(args.out)
     rows = []
     t_all = time.perf_counter()
+    # A and C of one seed share their frictionless assembly: made once, then removed
+    out.mkdir(parents=True, exist_ok=True)
+    shared = out / f".assembly_seed{args.seed}.ckpt" if {"A", "C"} <= set(states) else None
+    if shared is not None and shared.exists():
+        shared.unlink()  # left by a killed demo, maybe with other parameters
     for state in states:
         t0 = time.process_time()
         print(f"preparing state {state} ({args.n} grains, P = {args.pressure:g} Pa) ...", file=sys.stderr)
-        packing = prepare_state(state, n=args.n, pressure=args.pressure, seed=args.seed, progress=not args.quiet)
+        packing = prepare_state(state, n=args.n, pressure=args.pressure, seed=args.seed, progress=not args.quiet,
+                                assembly=shared if state in ("A", "C") else None)
         cpu = time.process_time() - t0
         path = out / f"state_{state}.h5"
         save(path, packing)
@@ -62,10 +68,14 @@ def run(args) -> int:
         rows.append([state, f"{r.packing_fraction:.4f}", f"{r.coordination_backbone:.3f}",
                      f"{100 * r.rattler_fraction:.1f}", f"{r.bulk_modulus / 1e6:.1f}", f"{r.shear_modulus / 1e6:.1f}",
                      f"{r.wave_speed_p:.0f}", f"{r.wave_speed_s:.0f}", f"{eq.force_residual:.1e}", f"{cpu:.0f}"])
+    if shared is not None:
+        shared.unlink(missing_ok=True)
     print(f"\nIsotropic states at P = {args.pressure:g} Pa, {args.n} glass beads (E = 70 GPa, nu = 0.3, mu = 0.3), "
           f"seed {args.seed}:\n")
     print(table(rows, ["state", "phi", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)", "V_S (m/s)",
                        "max|F|/<F_N>", "MD CPU (s)"]))
+    if shared is not None:
+        print("(MD CPU of C: its own phases; it starts from A's frictionless assembly)")
     if args.report:
         from ..study import write_report
 
