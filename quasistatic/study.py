@@ -32,8 +32,9 @@ __all__ = ["STATES", "STABILITY_MAX_GRAINS", "CLASSIFY_PRESSURE", "PowerLaw", "p
            "analyse", "write_report", "plot_study"]
 
 STATES = ("A", "B", "C", "D")
-#: Above this number of grains the stability analysis is skipped (its cost grows fast).
-STABILITY_MAX_GRAINS = 2000
+#: Above this number of grains the stability analysis is skipped (its cost grows fast:
+#: 12 CPU s and 0.5 GB for a D packing of 4000 grains, 21 318 unknowns, measured).
+STABILITY_MAX_GRAINS = 5000
 #: Pressure (Pa) at which samples are classified (the reference table's lowest level).
 CLASSIFY_PRESSURE = 1e4
 #: Reference pressure (Pa) of the power-law prefactors: V = a (P / P_REF)^b.
