@@ -69,6 +69,22 @@ def dumps(obj) -> str:
     return json.dumps(obj, default=_json_default)
 
 
+def _finite(obj):
+    """Non-finite floats (an infinite residual, a missing modulus) become null: strict JSON."""
+    if isinstance(obj, float):
+        return obj if obj == obj and abs(obj) != float("inf") else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def strict_dumps(obj, **kwargs) -> str:
+    """JSON of ``obj`` (numpy values included) with NaN and infinities written as null."""
+    return json.dumps(_finite(json.loads(dumps(obj))), allow_nan=False, **kwargs)
+
+
 def write_packing(group: "h5py.Group", packing: Packing) -> None:
     """Write ``packing`` into an open HDF5 group."""
     group.create_dataset("positions", data=packing.positions)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, QuasistaticError
+from .errors import InputError, QuasistaticError, StiffnessError
 from .io import atomic_path, load, load_series, save
 
 __all__ = ["STATES", "STABILITY_MAX_GRAINS", "CLASSIFY_PRESSURE", "PowerLaw", "power_law_fit", "run_study",
@@ -239,16 +239,23 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
         _say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains", quiet)
         results = []
         for k, (pk, label) in enumerate(zip(packs, labels)):
-            res = elastic_tensor(pk)
             tex = texture(pk)
             eq = equilibrium_report(pk)
-            target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", res.pressure))
-            s.rows.append({
-                "index": k, "pressure_target": target, "pressure": res.pressure, "phi": res.packing_fraction,
-                "zstar": res.coordination_backbone, "x0": res.rattler_fraction, "bulk": res.bulk_modulus,
-                "shear": res.shear_modulus, "vp": res.wave_speed_p, "vs": res.wave_speed_s,
-                "n2": tex.n2, "n4": tex.n4, "force_residual": eq.force_residual,
-            })
+            try:
+                res = elastic_tensor(pk)
+                row = {"pressure": res.pressure, "phi": res.packing_fraction, "zstar": res.coordination_backbone,
+                       "x0": res.rattler_fraction, "bulk": res.bulk_modulus, "shear": res.shear_modulus,
+                       "vp": res.wave_speed_p, "vs": res.wave_speed_s, "moduli_note": ""}
+            except StiffnessError as exc:
+                # an unstable or floppy equilibrium has no tangent moduli: say so, go on
+                res = None
+                row = {"pressure": eq.pressure, "phi": pk.packing_fraction, "zstar": _backbone_z(pk),
+                       "x0": eq.rattler_fraction, "bulk": math.nan, "shear": math.nan, "vp": math.nan,
+                       "vs": math.nan, "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
+                _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
+            target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", row["pressure"]))
+            s.rows.append({"index": k, "pressure_target": target, **row, "n2": tex.n2, "n4": tex.n4,
+                           "force_residual": eq.force_residual})
             results.append(res)
         low = int(np.argmin([r["pressure_target"] for r in s.rows]))
         if s.n > stability_max:
@@ -256,23 +263,44 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
         else:
             st = stability(packs[low])
             s.stability = f"{st.verdict} (at {s.rows[low]['pressure_target']:g} Pa; lowest eigenvalue/stiffness {st.margin:.3g})"
-        near = int(np.argmin([abs(math.log(r["pressure_target"] / CLASSIFY_PRESSURE)) for r in s.rows]))
-        c = classify(results[near])
-        s.classification = {"label": c.label, "confidence": c.confidence, "p_value": c.p_value,
-                            "route": c.route, "pressure": s.rows[near]["pressure_target"],
-                            "flags": list(c.flags)}
-        if abs(math.log(s.rows[near]["pressure_target"] / CLASSIFY_PRESSURE)) > 1e-6:
-            s.classification_note = f"no packing at {CLASSIFY_PRESSURE:g} Pa; classified at the nearest pressure"
+        usable = [k for k, r in enumerate(results) if r is not None]
+        if not usable:
+            s.classification_note = "not classified: no packing of the file has moduli"
+        else:
+            near = min(usable, key=lambda k: abs(math.log(s.rows[k]["pressure_target"] / CLASSIFY_PRESSURE)))
+            c = classify(results[near])
+            s.classification = {"label": c.label, "confidence": c.confidence, "p_value": c.p_value,
+                                "route": c.route, "pressure": s.rows[near]["pressure_target"],
+                                "flags": list(c.flags)}
+            if abs(math.log(s.rows[near]["pressure_target"] / CLASSIFY_PRESSURE)) > 1e-6:
+                s.classification_note = (f"no packing with moduli at {CLASSIFY_PRESSURE:g} Pa; classified at the "
+                                         "nearest pressure")
         samples.append(s)
     samples.sort(key=lambda s: (s.state, str(s.seed), s.path.name))
     return samples
 
 
+def _first_sentence(exc: Exception) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return text.split(": ../")[0].split(" (code")[0]
+
+
+def _backbone_z(packing) -> float:
+    """z* of a packing whose stiffness matrix was not factorized (same definition as elastic_tensor)."""
+    from .backbone import coordination_backbone, rattlers
+    from .contacts import find_contacts
+    from .laws import is_frictionless
+
+    c = find_contacts(packing)
+    return coordination_backbone(c, rattlers(c, packing.n, is_frictionless(packing.material.law)))
+
+
 def fits(samples) -> dict:
-    """Power-law fits of V_P and V_S against the measured pressure, per state (≥ 2 pressures)."""
+    """Power-law fits of V_P and V_S against the measured pressure, per state (≥ 2 pressures
+    with moduli; packings without moduli are left out)."""
     out = {}
     for state in sorted({s.state for s in samples}):
-        rows = [r for s in samples if s.state == state for r in s.rows]
+        rows = [r for s in samples if s.state == state for r in s.rows if math.isfinite(r["vp"])]
         if len({r["pressure_target"] for r in rows}) < 2:
             continue
         p = [r["pressure"] for r in rows]
@@ -339,14 +367,19 @@ def _fmt_err(v: float, e: float, digits: int = 3) -> str:
     return f"{v:.{digits}g} ± {e:.2g}" if math.isfinite(e) else f"{v:.{digits}g} (± n/a: no residual degrees of freedom)"
 
 
+def _f(v: float, spec: str, scale: float = 1.0) -> str:
+    """v / scale formatted, or "n/a" where there is no value (a packing without moduli)."""
+    return format(v / scale, spec) if math.isfinite(v) else "n/a"
+
+
 def table_rows(samples) -> list[list[str]]:
     """The report's table at each sample's lowest pressure, as formatted strings."""
     out = []
     for s in samples:
         r = min(s.rows, key=lambda r: r["pressure_target"])
         out.append([s.state, str(s.seed), str(s.n), f"{r['pressure_target']:g}", f"{r['phi']:.4f}",
-                    f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", f"{r['bulk'] / 1e6:.3f}", f"{r['shear'] / 1e6:.3f}",
-                    f"{r['vp']:.1f}", f"{r['vs']:.1f}", f"{r['n2']:.4f}", f"{r['n4']:.4f}",
+                    f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", _f(r['bulk'], ".3f", 1e6), _f(r['shear'], ".3f", 1e6),
+                    _f(r['vp'], ".1f"), _f(r['vs'], ".1f"), f"{r['n2']:.4f}", f"{r['n4']:.4f}",
                     f"{r['force_residual']:.1e}"])
     return out
 
@@ -405,16 +438,27 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
     L += ["", "## Moduli against z* and Φ", "", f"![moduli against z*]({rel['zstar']})", "",
           f"![moduli against Φ]({rel['phi']})", "", "## All pressures", ""]
     rows = [[s.state, str(s.seed), f"{r['pressure_target']:g}", f"{r['pressure']:.5e}", f"{r['phi']:.4f}",
-             f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", f"{r['bulk'] / 1e6:.4g}", f"{r['shear'] / 1e6:.4g}",
-             f"{r['vp']:.1f}", f"{r['vs']:.1f}", f"{r['n2']:.4f}", f"{r['n4']:.4f}"] for s in samples for r in s.rows]
+             f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", _f(r['bulk'], ".4g", 1e6), _f(r['shear'], ".4g", 1e6),
+             _f(r['vp'], ".1f"), _f(r['vs'], ".1f"), f"{r['n2']:.4f}", f"{r['n4']:.4f}"] for s in samples for r in s.rows]
     L += _md_table(["state", "seed", "P target (Pa)", "P (Pa)", "Φ", "z*", "x0 (%)", "B (MPa)", "G (MPa)",
                     "V_P (m/s)", "V_S (m/s)", "⟨n3²⟩", "⟨n3⁴⟩"], rows)
+    missing = [(s, r) for s in samples for r in s.rows if r["moduli_note"]]
+    if missing:
+        L += ["", "Packings without moduli (n/a above; left out of the fits and figures): the stiffness matrix "
+              "is not positive definite, so the equilibrium is unstable or floppy and has no tangent moduli "
+              "(`quasistatic stability FILE --index i` finds the mode):", ""]
+        L += _md_table(["file", "index", "P target (Pa)", "reason"],
+                       [[s.path.name, str(r["index"]), f"{r['pressure_target']:g}", r["moduli_note"]]
+                        for s, r in missing])
     L += ["", "## Stability and classification", "",
           f"Stability (`stability`) at the lowest pressure, for packings of at most {STABILITY_MAX_GRAINS} grains; "
           f"classification (`classify` against the shipped reference table) at {CLASSIFY_PRESSURE:g} Pa.", ""]
     rows = []
     for s in samples:
         c = s.classification
+        if c is None:
+            rows.append([s.state, str(s.seed), s.stability, "-", "-", "-", "-", s.classification_note])
+            continue
         note = "; ".join([*c["flags"], *([s.classification_note] if s.classification_note else [])]) or "-"
         rows.append([s.state, str(s.seed), s.stability, f"{c['label']} ({c['route']})", f"{c['confidence']:.2f}",
                      f"{c['p_value']:.3g}", f"{c['pressure']:g}", note])
@@ -438,10 +482,10 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
                          "stability": s.stability, "classification": s.classification} for s in samples],
             "fits": {st: {w: vars(f[w]) for w in f} for st, f in fit.items()}, "versions": _versions()}
     L += [f"All numbers at full precision: `{out.stem}.json`.", ""]
-    from .io import dumps
+    from .io import strict_dumps
 
     with atomic_path(out.parent / f"{out.stem}.json") as tmp:
-        Path(tmp).write_text(dumps(data))
+        Path(tmp).write_text(strict_dumps(data))
     with atomic_path(out) as tmp:
         Path(tmp).write_text("\n".join(L), encoding="utf-8")
     return out

@@ -87,6 +87,28 @@ def test_report_contents_and_figures(study):
     assert "stable" in text or "unstable" in text or "marginal" in text
 
 
+def test_report_goes_on_past_a_packing_without_moduli(study, tmp_path):
+    """An unstable equilibrium (frictionless simple cubic: negative prestress directions) has
+    no moduli: the report says so, leaves it out of the fits and reports the rest."""
+    from quasistatic.lattices import lattice
+    from quasistatic.packing import Material
+
+    d = tmp_path / "with_unstable"
+    shutil.copytree(study, d)
+    glass = Material.glass()
+    sc = lattice("sc", cells=3, diameter=1e-3, overlap=1e-5, material=glass.with_law(glass.law.with_friction(0.0)))
+    save(d / "X_sc.h5", sc)
+    assert main(["report", str(d), "--quiet"]) == 0
+    text = (d / "report.md").read_text(encoding="utf-8")
+    assert "Packings without moduli" in text and "| X_sc.h5 | 0 |" in text and "IndefiniteStiffnessError" in text
+    assert "not classified: no packing of the file has moduli" in text
+    data = json.loads((d / "report.json").read_text())
+    x = [s for s in data["samples"] if s["file"] == "X_sc.h5"][0]
+    assert x["rows"][0]["bulk"] is None and x["rows"][0]["zstar"] == pytest.approx(6.0)
+    # the other samples' numbers are unchanged
+    assert _table(text)["A"] == _table((study / "report.md").read_text(encoding="utf-8"))["A"]
+
+
 def test_power_law_fit_exact_and_errors():
     p = np.geomspace(1e4, 1e8, 5)
     f = power_law_fit(p, 123.4 * (p / 1e4) ** 0.2345, x_ref=1e4)

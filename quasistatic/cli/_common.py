@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import dumps, is_quasistatic_file, load
+from ..io import is_quasistatic_file, load, strict_dumps
 from ..laws import parse_law
 from ..packing import Packing
 
@@ -58,20 +57,9 @@ def add_law_option(parser, help_default: str = "the law stored in the file") -> 
     )
 
 
-def _finite(obj):
-    """Non-finite floats (an infinite residual, say) become null: strict JSON."""
-    if isinstance(obj, float):
-        return obj if obj == obj and abs(obj) != float("inf") else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    return obj
-
-
 def print_json(obj) -> None:
     """One strict-JSON object on stdout (NaN and infinities as null)."""
-    sys.stdout.write(json.dumps(_finite(json.loads(dumps(obj))), indent=2, allow_nan=False) + "\n")
+    sys.stdout.write(strict_dumps(obj, indent=2) + "\n")
 
 
 def table(rows, headers) -> str:
