@@ -302,6 +302,19 @@ def _validation_packings():
             for s in ("A", "D") for seed in (1, 2)}
 
 
+def _validation_records():
+    """Triaxial records {label: log}: the recorded tests in $QS_TRIAXIAL_RESULTS (outputs of
+    ``quasistatic triaxial ... --inertia-number 1e-3 --to 0.3``, named A*_triax.h5 and
+    D*_triax.h5), else tests run here on the validation packings."""
+    folder = os.environ.get("QS_TRIAXIAL_RESULTS")
+    if folder:
+        files = sorted(Path(folder).glob("[AD][0-9]*_triax.h5"))
+        assert files, f"{folder}: no A*_triax.h5 / D*_triax.h5"
+        return {f.name.split("_")[0]: io.load_log(f) for f in files}
+    return {k: triaxial_compression(p, P, to=0.3, inertia_number=1e-3, progress=False).record
+            for k, p in _validation_packings().items()}
+
+
 @pytest.mark.slow
 def test_validation_dense_peaks_loose_does_not_same_critical_state():
     """N = 4000, P = 100 kPa, μ = 0.3, I = 1e-3 (review Fig. 6b, docs/triaxial.md): A samples
@@ -317,16 +330,14 @@ def test_validation_dense_peaks_loose_does_not_same_critical_state():
     spread and the ≈ −1.5° offset measured at N = 1000).  At N = 1000 the D samples showed
     a mild maximum (13–18 % above the plateau, docs/triaxial.md): this test checks whether
     it persists at N = 4000."""
-    from quasistatic.md.triaxial import _moving_average
+    from quasistatic.md.triaxial import _moving_average, loading_rows, triaxial_summary
 
-    packs = _validation_packings()
     out = {}
-    for k, p in packs.items():
-        res = triaxial_compression(p, P, to=0.3, inertia_number=1e-3, progress=False)
-        rows = res.loading()
+    for k, record in _validation_records().items():
+        rows = loading_rows(record)
         qs = _moving_average(rows["q_p"], rows["eps_a"], 0.01)
         late = rows["eps_a"] >= rows["eps_a"][-1] - 0.1
-        out[k] = (res.summary, qs.max(), qs[late].mean(), qs[late].std())
+        out[k] = (triaxial_summary(record), qs.max(), qs[late].mean(), qs[late].std())
     for k, (sm, qmax, plateau, s) in out.items():
         cs = sm["critical"]
         assert abs(cs["phi_deg"] - 20.0) <= 2.5, (k, cs)
