@@ -103,18 +103,19 @@ def cmd_report(args) -> int:
              f"quasistatic {v['quasistatic']}; CPU: process time of one thread, consolidation included; load: "
              "1-minute load average at the start.", "",
              "Peak: maximum of the moving average of q/P over 0.01 of ε_a.  Critical: averages over the last "
-             "0.1 of ε_a (± the standard deviation of q/P there, ± its standard error counting one independent "
-             "value per 0.01 of ε_a); dilatancy = −dε_v/dε_a fitted there.", "",
-             "| sample | N | I | ζ | peak q/P | ε_peak | crit. q/P | ± s.e. | φ_c (°) | Φ_c | z*_c | dilatancy | "
+             "0.1 of ε_a (± the standard deviation of q/P there); ℓ: the strain over which those "
+             "fluctuations stay correlated (autocorrelation above 1/e), s.e. = std √(2ℓ / 0.1), the "
+             "standard error of the mean with one independent value per 2ℓ; dilatancy = −dε_v/dε_a "
+             "fitted there.", "",
+             "| sample | N | I | ζ | peak q/P | ε_peak | crit. q/P | ℓ | s.e. | φ_c (°) | Φ_c | z*_c | dilatancy | "
              "steps | CPU s | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(recs, key=lambda r: (r["label"], -r["inertia"], -r["zeta"])):
         s, c = r["summary"], r["summary"].get("critical", {})
-        win = c.get("window", [0.0, 0.0])
-        se = c.get("q_p_std", np.nan) / np.sqrt(max((win[1] - win[0]) / 0.01, 1.0))
+        ell, se = _correlation(r["curve"], c)
         lines.append(f"| {r['label']} | {r['n']} | {r['inertia']:g} | {r['zeta']:g} | {s['q_peak_p']:.3f} | "
                      f"{s['eps_peak']:.3f} | {c.get('q_p', np.nan):.3f} ± {c.get('q_p_std', np.nan):.3f} | "
-                     f"{se:.3f} | {c.get('phi_deg', np.nan):.2f} | {c.get('solid_fraction', np.nan):.4f} | "
+                     f"{ell:.3f} | {se:.3f} | {c.get('phi_deg', np.nan):.2f} | {c.get('solid_fraction', np.nan):.4f} | "
                      f"{c.get('zstar', np.nan):.3f} | {c.get('dilatancy', np.nan):+.3f} | {r['steps']} | "
                      f"{r['cpu_s']:.0f} | {r['load_start']:.1f} |")
     out = RESULTS / "md_triaxial_rate.md"
@@ -123,6 +124,23 @@ def cmd_report(args) -> int:
     _plot(recs, RESULTS / "md_triaxial_rate.png")
     print(f"-> {out}, {RESULTS / 'md_triaxial_rate.png'}")
     return 0
+
+
+def _correlation(curve: dict, critical: dict) -> tuple[float, float]:
+    """(ℓ, standard error of the window mean of q/P) from the thinned curve's last window."""
+    if "window" not in critical:
+        return np.nan, np.nan
+    ea, q = np.asarray(curve["eps_a"]), np.asarray(curve["q_p"])
+    lo, hi = critical["window"]
+    sel = ea >= lo
+    x = q[sel] - q[sel].mean()
+    if x.size < 8 or not np.any(x):
+        return np.nan, np.nan
+    ac = np.correlate(x, x, mode="full")[x.size - 1:] / np.dot(x, x)
+    below = np.nonzero(ac < np.exp(-1.0))[0]
+    step = (hi - lo) / (x.size - 1)
+    ell = float(below[0] * step) if below.size else float(hi - lo)
+    return ell, float(x.std() * np.sqrt(min(1.0, 2.0 * ell / (hi - lo))))
 
 
 def _plot(recs, path: Path) -> None:
