@@ -8,6 +8,8 @@ goes through ``quasistatic.elastic_tensor`` and one row is kept: state, seed, N,
 x0, B, G, V_P, V_S (SI units).  Packings are cached as HDF5 files outside the repository
 (``--cache``), rows are appended to ``rows.jsonl`` there, so that several workers can run at
 once and an interrupted run resumes; ``--assemble`` writes the table with its provenance.
+States A and C of a seed share their frictionless assembly (``prepare_state(assembly=...)``,
+a checkpoint in the cache, removed once both have their 10 kPa packing).
 
 Usage:
     python benchmarks/make_classify_reference.py run --states A,B,C,D --seeds 1,2,3 --n 500
@@ -39,6 +41,11 @@ DEFAULT_CACHE = Path("/tmp/classify_cache")
 
 def _packing_path(cache: Path, state: str, n: int, seed: int, pressure: float) -> Path:
     return cache / f"{state}_n{n}_s{seed}_p{pressure:.0e}.h5"
+
+
+def _assembly_path(cache: Path, n: int, seed: int) -> Path:
+    """The frictionless assembly states A and C of one seed share (a prepare_state checkpoint)."""
+    return cache / f"assembly_n{n}_seed{seed}.ckpt"
 
 
 def _row(state, seed, n, pressure_target, packing, res, cpu) -> dict:
@@ -110,9 +117,13 @@ def run(args) -> int:
                 if base_path.exists():
                     base = io.load(base_path)
                 else:
+                    # A and C share their frictionless assembly (same packing bit for bit, C skips it)
+                    shared = _assembly_path(cache, args.n, seed) if state in ("A", "C") else None
                     base = prepare_state(state, n=args.n, pressure=1e4, seed=seed, progress=False,
-                                         checkpoint=cache / f"{base_path.stem}.ckpt")
+                                         checkpoint=cache / f"{base_path.stem}.ckpt", assembly=shared)
                     io.save(base_path, base)
+                    if all(_packing_path(cache, s, args.n, seed, 1e4).exists() for s in ("A", "C")):
+                        _assembly_path(cache, args.n, seed).unlink(missing_ok=True)  # no recipe needs it now
                 packs = {1e4: base}
                 higher = [p for p in pressures[1:]]
                 if higher:

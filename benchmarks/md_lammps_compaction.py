@@ -493,18 +493,23 @@ def markdown(doc: dict) -> str:
              f"LAMMPS {m['lammps']}, one process, OMP_NUM_THREADS=1; quasistatic {m['quasistatic']}, numba "
              f"{m['numba']}, one thread).  Glass beads, d = 1 mm, P* = 10 kPa, same initial gas on both sides "
              "(see the script's docstring for the LAMMPS protocol).  CPU seconds of the whole process; the load "
-             "average (1 min) at the start and end of each run is shown because the cores are shared.", "",
+             "average (1 min) at the start and end of each run is shown because the cores are shared.  "
+             "\"study file\": our side read from a `quasistatic study` file (the CPU seconds its preparation "
+             "recorded; no load average).", "",
              "| code | state | N | seed | CPU s | steps | µs/particle-step | Φ | z* | force res. | torque res. | "
              "P/P* − 1 | equilibrium (quasistatic check) | load avg |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in doc["runs"]:
         ck = r["check"]
         td = r.get("parameters", {}).get("tangential_damping", 0.0)
+        load = (f"{r['load_average_start']:.1f}–{r['load_average_end']:.1f}" if r.get("load_average_start") is not None
+                else "-")
+        code = r["code"] + (" (study file)" if r.get("source_file") else "")
         lines.append(
-            f"| {r['code']} | {r['state']}{f' (tangential damping ×{td:g})' if td else ''} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
+            f"| {code} | {r['state']}{f' (tangential damping ×{td:g})' if td else ''} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
             f"{r['us_per_particle_step_cpu']:.3f} | {r['phi']:.4f} | {r['z_backbone']:.3f} | "
             f"{ck['force_residual']:.1e} | {ck['torque_residual']:.1e} | {ck['pressure_error']:.1e} | "
-            f"{'yes' if ck['is_equilibrium_1e-4'] else 'no'} | {r['load_average_start']:.1f}–{r['load_average_end']:.1f} |")
+            f"{'yes' if ck['is_equilibrium_1e-4'] else 'no'} | {load} |")
     lm = [r for r in doc["runs"] if r["code"] == "lammps"]
     if lm:
         lines += ["", "LAMMPS stages (steps, CPU s in proportion): compaction to |P/P* − 1| < 0.02 and "
