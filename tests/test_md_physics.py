@@ -223,6 +223,24 @@ def test_unloading_returns_no_more_energy_than_stored():
     The work done on the contact over the cycle must be ≥ 0: the rescaling F_T ×
     K_T(h2)/K_T(h1) makes the returned tangential energy F_T² K2/(2 K1²) ≤ F_T²/(2 K1).
     Without it the cycle would return F_T²/(2 K2) > F_T²/(2 K1): work < 0."""
+    ft_loaded, ft_unloaded, h1, h2, work, stored_t, k1, k2 = _unloading_cycle()
+    assert ft_unloaded == pytest.approx(ft_loaded * math.sqrt(h2 / h1), rel=1e-2)
+    assert work > 0
+    assert work == pytest.approx(stored_t * (1 - k2 / k1), rel=0.05)
+
+
+def test_unloading_without_rescaling_creates_energy(monkeypatch):
+    """The experiment switch Engine.UNLOADING_RESCALE = False keeps F_T on unloading; the
+    same cycle then gives back more than was put in: work < 0, by more than 10 % of the
+    stored tangential energy (the integration error is far smaller: the rescaled cycle
+    matches its closed form within 5 % of the much smaller net work)."""
+    monkeypatch.setattr(Engine, "UNLOADING_RESCALE", False)
+    ft_loaded, ft_unloaded, h1, h2, work, stored_t, k1, k2 = _unloading_cycle()
+    assert ft_unloaded == pytest.approx(ft_loaded, rel=1e-2)
+    assert work < -0.1 * stored_t
+
+
+def _unloading_cycle():
     law = HertzMindlin(70e9, 0.3, 10.0)  # no sliding: a purely elastic test
     e = kinematic(pair(law, gap=0.0))
     dt = 1e-8
@@ -250,16 +268,15 @@ def test_unloading_returns_no_more_energy_than_stored():
     stored_t = 0.5 * ft_loaded**2 / float(law.tangential_stiffness(h1, rs))
     move([v, 0, 0], 200)  # unload to h2 = h1/3 (F_T rescaled by √(h2/h1))
     h2 = e.out[K.O_HMAX]
-    assert np.linalg.norm(e.ft[0]) == pytest.approx(ft_loaded * math.sqrt(h2 / h1), rel=1e-2)
+    ft_unloaded = np.linalg.norm(e.ft[0])
     move([0, -v, 0], 100)  # shear back
     move([-v, 0, 0], 200)  # reload to h1
     assert e.out[K.O_HMAX] == pytest.approx(h1, rel=1e-6)
     k1 = float(law.tangential_stiffness(h1, rs))
     k2 = float(law.tangential_stiffness(h2, rs))
-    # expected net dissipation of the ideal cycle: F_T²/(2K1) (1 − K2/K1) > 0, plus
-    # trapezoid errors O(dt²); compare to the stored tangential energy
-    assert work > 0
-    assert work == pytest.approx(stored_t * (1 - k2 / k1), rel=0.05)
+    # expected net work of the ideal cycle: F_T²/(2K1) (1 − K2/K1) > 0 with the rescaling,
+    # plus trapezoid errors O(dt²); compared to the stored tangential energy
+    return ft_loaded, ft_unloaded, h1, h2, work, stored_t, k1, k2
 
 
 # ------------------------------------------------------------------ the force kernel against a reference

@@ -61,10 +61,15 @@ I_AXIS = 3  # 3 entries: 1 = stress-controlled axis, 0 = prescribed rate
 N_IPAR = 6
 
 
+#: law codes: 0 Hertz–Mindlin, 1 linear, 2 Hertz–Mindlin without the rescaling of the
+#: tangential spring on unloading (an experiment on the incremental law, docs/triaxial.md)
+LAW_HERTZ, LAW_LINEAR, LAW_HERTZ_NO_RESCALE = 0, 1, 2
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def law_eval(law, c1, c2, c3, h, rs):
     """(F_N, K_N, K_T) of one contact of overlap h (m) and reduced radius rs (m)."""
-    if law == 0:
+    if law != 1:
         a = math.sqrt(rs * h)
         return c1 * a * h, c2 * a, c3 * a
     return c1 * h, c1, c3
@@ -322,7 +327,8 @@ def contact_block(blk, m, law, c1, c2, c3, mu, zz, dt, update, acc):
     spring in the F_T rows).  Adds the sums of ``out`` (entries O_SIG … O_HMAX) to ``acc``.
     Branch-free (selects only) so that it vectorises; ``update`` is a constant.
     """
-    hertz = law == 0
+    hertz = law != 1
+    rescale = law == 0
     s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
     m0 = m1 = m2 = bm = eel = sfn = 0.0
     for c in range(m):
@@ -409,7 +415,7 @@ def contact_block(blk, m, law, c1, c2, c3, mu, zz, dt, update, acc):
             ry = uy - tn * ny
             rz = uz - tn * nz
             t1 = rx * rx + ry * ry + rz * rz
-            hh = min(h, hp) if hertz else hp
+            hh = min(h, hp) if rescale else hp
             ok = live and t0 > 0.0 and t1 > 0.0
             sc = math.sqrt((t0 * hh if ok else 0.0) / (t1 * hp if ok else 1.0))
             # dF_T = −K_T δ_T: the force by i on j opposes the sliding of j relative to i

@@ -83,6 +83,10 @@ class Engine:
     #: default floor of the stress-control response time, in sound-crossing times of the
     #: cell: a faster feedback would drive the cell faster than the stress can follow
     CONTROL_FLOOR = 2.0
+    #: Hertz–Mindlin springs rescaled by K_T(h)/K_T(h_old) when a contact unloads (the law
+    #: of docs/science.md §1).  False: kept as they are (an experiment on the incremental
+    #: law only: unloading may then release more energy than was stored).  Read by set_law.
+    UNLOADING_RESCALE = True
 
     def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
                  zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None,
@@ -139,6 +143,8 @@ class Engine:
     # ------------------------------------------------------------------ settings
     def set_law(self, law: Law) -> None:
         code, c1, c2, c3 = law_constants(law)
+        if code == K.LAW_HERTZ and not self.UNLOADING_RESCALE:
+            code = K.LAW_HERTZ_NO_RESCALE
         self.law = law
         self.ipar[K.I_LAW] = code
         self.par[[K.P_C1, K.P_C2, K.P_C3, K.P_MU]] = [c1, c2, c3, law.mu]
