@@ -46,12 +46,26 @@ def test_smallest_amplitude_agrees_with_the_static_tangent(state_a, check):
     for name in ("err_dq_load", "err_dq_unload", "err_dev_load", "err_dev_unload"):
         assert abs(getattr(r, name)[0]) < 0.02, (name, getattr(r, name))
     assert r.strain[0] == pytest.approx(1e-6, rel=1e-9)
-    assert r.contacts_changed[0] == 0
+    # contacts can only change where a gap or an overlap is within reach of the strain:
+    # relative normal motions are δ·l affine, a few times that non-affine (factor 3)
+    assert r.contacts_changed[0] <= _pairs_within(state_a, 3 * 1e-6)
     # the comparison has teeth: the affine tensor predicts a slope off by far more than 2 %
     aff, _ = triaxial_response(elastic_tensor(state_a).affine)
     assert abs(r.dq_load[0] / aff - 1) > 0.1
     # the prediction is that of the relaxed reference state (close to the input's)
     assert r.predicted[0] == pytest.approx(triaxial_response(elastic_tensor(state_a).voigt)[0], rel=1e-2)
+
+
+def _pairs_within(packing, reach: float) -> int:
+    """Pairs whose gap or overlap is below ``reach`` × (R_i + R_j): those a strain of that
+    order can close or open."""
+    s = packing.box.fractional(packing.positions)
+    ds = s[None, :, :] - s[:, None, :]
+    ds -= np.round(ds)
+    r = np.linalg.norm(ds @ packing.box.matrix.T, axis=2)
+    rr = packing.radii[:, None] + packing.radii[None, :]
+    iu = np.triu_indices(packing.n, 1)
+    return int(np.sum(np.abs(r[iu] - rr[iu]) < reach * rr[iu]))
 
 
 def test_large_amplitude_is_not_elastic(check):
