@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -70,3 +71,14 @@ def table(rows, headers) -> str:
     out = [line, "  ".join("-" * w for w in widths)]
     out += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     return "\n".join(out)
+
+
+def positive_list(text: str, option: str, unit: str = "") -> list[float]:
+    """Comma-separated positive finite numbers of ``option`` (named in the error, with ``unit``)."""
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{option} {text!r}: expected comma-separated numbers{unit and ' ' + unit}") from None
+    if not values or any(not (v > 0 and math.isfinite(v)) for v in values):
+        raise InputError(f"{option} {text!r}: values must be positive and finite")
+    return values

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from .triaxial import strain_list
+from ._common import positive_list
 
 
 def add_parser(subparsers) -> None:
@@ -40,7 +40,7 @@ def run(args) -> int:
     from ..md.triaxial import tangent_check
     from ._common import print_json, read_any, table
 
-    amps = strain_list(args.amplitudes, "--amplitudes")
+    amps = positive_list(args.amplitudes, "--amplitudes")
     if any(a >= 0.1 for a in amps):
         raise InputError(f"--amplitudes {args.amplitudes!r}: small strains only (< 0.1)")
     for name, v in (("--precision", args.precision), ("--inertia", args.inertia)):

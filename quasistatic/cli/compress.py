@@ -4,18 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import ConvergenceError, InputError
+from ..errors import ConvergenceError
+from ._common import positive_list
 from ._md import add_run_arguments, checkpoint_path, read_start
-
-
-def _pressures(text: str):
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"--pressures {text!r}: expected comma-separated numbers (Pa)") from None
-    if not values or any(not v > 0 for v in values):
-        raise InputError(f"--pressures {text!r}: pressures must be positive")
-    return values
 
 
 def add_parser(subparsers) -> None:
@@ -37,7 +28,7 @@ def run(args) -> int:
     from ..md import Settings, compress_isotropic
     from ._common import table
 
-    pressures = _pressures(args.pressures)
+    pressures = positive_list(args.pressures, "--pressures", "(Pa)")
     pack = read_start(args.file)
     settings = Settings() if args.inertia is None else Settings(inertia=args.inertia)
     out = Path(args.output)

@@ -7,18 +7,8 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ._common import positive_list
 from ._md import add_run_arguments, best_state_saved, checkpoint_path, read_start
-
-
-def strain_list(text: str, option: str) -> list[float]:
-    """Comma-separated positive strains (option named in the error)."""
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"{option} {text!r}: expected comma-separated numbers") from None
-    if not values or any(not (v > 0 and math.isfinite(v)) for v in values):
-        raise InputError(f"{option} {text!r}: values must be positive")
-    return values
 
 
 def add_parser(subparsers) -> None:
@@ -74,7 +64,7 @@ def run(args) -> int:
     from ._common import table
 
     check_rate_options(args)
-    save_at = strain_list(args.save_at, "--save-at") if args.save_at else []
+    save_at = positive_list(args.save_at, "--save-at") if args.save_at else []
     pack = read_start(args.file, index=args.index)
     out = Path(args.output)
     ckpt = checkpoint_path(args)
