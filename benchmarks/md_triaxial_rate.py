@@ -32,6 +32,7 @@ import numpy as np  # noqa: E402
 
 import quasistatic  # noqa: E402
 from quasistatic import io  # noqa: E402
+from quasistatic.md.triaxial import correlated_sem  # noqa: E402
 
 # QS_RESULTS: another folder for the records and tables (trial runs)
 RESULTS = Path(os.environ.get("QS_RESULTS", Path(__file__).parent / "results"))
@@ -137,16 +138,8 @@ def _correlation(curve: dict, critical: dict) -> tuple[float, float]:
     if "window" not in critical:
         return np.nan, np.nan
     ea, q = np.asarray(curve["eps_a"]), np.asarray(curve["q_p"])
-    lo, hi = critical["window"]
-    sel = ea >= lo
-    x = q[sel] - q[sel].mean()
-    if x.size < 8 or not np.any(x):
-        return np.nan, np.nan
-    ac = np.correlate(x, x, mode="full")[x.size - 1:] / np.dot(x, x)
-    below = np.nonzero(ac < np.exp(-1.0))[0]
-    step = (hi - lo) / (x.size - 1)
-    ell = float(below[0] * step) if below.size else float(hi - lo)
-    return ell, float(x.std() * np.sqrt(min(1.0, 2.0 * ell / (hi - lo))))
+    sel = ea >= critical["window"][0]
+    return correlated_sem(q[sel], ea[sel])
 
 
 def _plot(recs, path: Path) -> None:

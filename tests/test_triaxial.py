@@ -19,7 +19,9 @@ from quasistatic.elasticity import elastic_tensor, triaxial_response
 from quasistatic.equilibrium import equilibrium_report
 from quasistatic.lattices import lattice, lattice_constant
 from quasistatic.md import prepare_state
-from quasistatic.md.triaxial import FIELDS, LOADING, friction_angle, path_moduli, triaxial_compression, triaxial_summary
+from quasistatic.md.protocol import Settings
+from quasistatic.md.triaxial import (FIELDS, LOADING, PREPARE, correlated_sem, friction_angle, path_moduli,
+                                      triaxial_compression, triaxial_summary)
 
 D = 1e-3
 P = 1e5
@@ -86,6 +88,35 @@ def test_friction_angle_and_summary_on_a_known_curve():
     assert sm["critical"]["phi_deg"] == pytest.approx(20.0, abs=0.01)
     assert sm["critical"]["dilatancy"] == pytest.approx(0.5, rel=1e-9)
     assert sm["lateral"]["rms"] == 0
+    # a constant plateau: no noise, no standard error
+    assert sm["critical"]["q_smooth_std"] == pytest.approx(0, abs=1e-12) and math.isnan(sm["critical"]["q_p_sem"])
+    # the densest state and the window given by its start
+    phi = 0.6 + 0.01 * np.exp(-((ea - 0.1) / 0.05) ** 2)
+    sm2 = triaxial_summary({**rec, "phi": phi}, critical_from=0.25)
+    assert sm2["eps_phi_max"] == pytest.approx(0.1, abs=2e-4) and sm2["phi_max"] == pytest.approx(0.61, abs=1e-9)
+    assert sm2["phi_at_peak"] == pytest.approx(phi[np.argmin(abs(ea - sm2["eps_peak"]))])
+    assert sm2["critical"]["window"][0] == pytest.approx(0.25, abs=2e-4)
+    assert "critical" not in triaxial_summary(rec, critical_from=0.5)
+
+
+def test_correlated_sem_on_block_noise():
+    """Noise constant over blocks of m samples: the mean of n samples has n/m independent
+    values, s.e. = σ √(m/n).  The autocorrelation falls linearly to 0 at lag m, below 1/e at
+    lag (1 − 1/e) m, so ℓ = 0.632 m steps and the estimate σ √(2ℓ/Δε) is √1.264 = 1.12 times
+    the true s.e.; with 2000 blocks the sampling error of σ and of the autocorrelation is
+    ~2 %: bounds 1.12 ± 0.08.  White noise (m = 1): ℓ = one step, estimate √2 σ/√n."""
+    rng = np.random.default_rng(7)
+    m, blocks = 20, 2000
+    x = np.repeat(rng.normal(size=blocks), m)
+    eps = np.linspace(0.0, 1.0, x.size)
+    ell, sem = correlated_sem(x, eps)
+    step = 1.0 / (x.size - 1)
+    assert ell / step == pytest.approx(0.632 * m, abs=1.0)
+    assert sem / (x.std() * math.sqrt(m / x.size)) == pytest.approx(1.12, abs=0.08)
+    w = rng.normal(size=4000)
+    ell, sem = correlated_sem(w, np.linspace(0, 1, w.size))
+    assert ell == pytest.approx(1 / 3999) and sem == pytest.approx(w.std() * math.sqrt(2 / 3999), rel=1e-9)
+    assert all(math.isnan(v) for v in correlated_sem(np.ones(50), np.linspace(0, 1, 50)))
 
 
 # ------------------------------------------------------------------ MD test on a small sample
@@ -202,6 +233,34 @@ def test_resume_from_checkpoint_gives_the_same_test(tmp_path, sample, test_run):
         np.testing.assert_array_equal(s1.contact_forces.tangential_force, s2.contact_forces.tangential_force)
     with pytest.raises(q.InputError, match="another run"):
         triaxial_compression(sample, P, to=0.03, inertia_number=I_RATE, progress=False, checkpoint=ckpt)
+
+
+def test_test_from_another_pressure_compacts_first(tmp_path, sample):
+    """A packing equilibrated at P/2: the test compacts it to P (protocol.compact, which logs
+    the Run's columns only), then runs as usual.  Every column of the record has one value
+    per check, the compaction rows are kind PREPARE with no strains, and their CPU time is
+    counted; killed during the compaction and resumed, the same record bit for bit."""
+    from quasistatic.md import compress_isotropic
+    from quasistatic.md.triaxial import phase_cpu
+
+    half = compress_isotropic(sample, [P / 2], progress=False)[0]
+    kw = dict(to=0.003, inertia_number=I_RATE, progress=False, settings=Settings(check_every=100))
+    res = triaxial_compression(half, P, **kw)
+    rec = res.record
+    n = len(rec["step"])
+    assert all(len(rec[k]) == n for k in rec)
+    phase, kind = np.asarray(rec["phase"]), np.asarray(rec["kind"])
+    comp = phase == 0
+    assert comp.any() and np.all(kind[comp] == PREPARE) and np.all(np.isnan(np.asarray(rec["eps_a"])[comp]))
+    assert phase_cpu(rec, PREPARE) > 0 and np.all(np.isfinite(rec["cpu_s"]))
+    assert res.summary["eps_a_max"] >= 0.003
+    ckpt = tmp_path / "c.ckpt"
+    with pytest.raises(KeyboardInterrupt):
+        triaxial_compression(half, P, **{**kw, "progress": interrupting_progress(int(comp.sum()) // 2)},
+                             checkpoint=ckpt, checkpoint_interval=0.0)
+    again = triaxial_compression(half, P, **kw, checkpoint=ckpt)
+    for k in ("step", "phase", "kind", "eps_a", "q_p", "phi"):
+        np.testing.assert_array_equal(again.record[k], rec[k])
 
 
 def test_moduli_along_the_path(test_run):
@@ -330,12 +389,12 @@ def test_validation_dense_peaks_loose_does_not_same_critical_state():
     spread and the ≈ −1.5° offset measured at N = 1000).  At N = 1000 the D samples showed
     a mild maximum (13–18 % above the plateau, docs/triaxial.md): this test checks whether
     it persists at N = 4000."""
-    from quasistatic.md.triaxial import _moving_average, loading_rows, triaxial_summary
+    from quasistatic.md.triaxial import moving_average, loading_rows, triaxial_summary
 
     out = {}
     for k, record in _validation_records().items():
         rows = loading_rows(record)
-        qs = _moving_average(rows["q_p"], rows["eps_a"], 0.01)
+        qs = moving_average(rows["q_p"], rows["eps_a"], 0.01)
         late = rows["eps_a"] >= rows["eps_a"][-1] - 0.1
         out[k] = (triaxial_summary(record), qs.max(), qs[late].mean(), qs[late].std())
     for k, (sm, qmax, plateau, s) in out.items():

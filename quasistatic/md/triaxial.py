@@ -114,6 +114,30 @@ def _add_fields(run: Run) -> None:
     run.cpu_start = _time.process_time()
 
 
+def _cpu(run: Run) -> float:
+    """The run's CPU clock (s, resumed runs included), as recorded in the cpu_s column."""
+    return run.cpu_before + _time.process_time() - run.cpu_start
+
+
+def _pad_compaction_rows(run: Run, cpu0: float) -> None:
+    """Give the rows of the compaction phase (recorded by protocol.compact with the Run's
+    own columns only; it is the first phase) their triaxial columns: kind PREPARE, no
+    strains or stresses (NaN), cpu_s from ``cpu0`` (the clock at the start of the
+    compaction) to now, so that phase_cpu counts it.  Idempotent (a resumed run)."""
+    missing = len(run.log["phase"]) - len(run.log["kind"])
+    if missing <= 0:
+        return
+    now = _cpu(run)
+    for name in FIELDS:
+        if name == "kind":
+            pad = [PREPARE] * missing
+        elif name == "cpu_s":
+            pad = [cpu0] + [now] * (missing - 1)
+        else:
+            pad = [math.nan] * missing
+        run.log[name][:0] = pad
+
+
 def phase_range(record: dict, column: str, kind: int | None = None) -> float:
     """Sum over the phases of a record (those of ``kind`` only, if given) of the range of
     ``column``: the work done when a column restarts with a phase (the engine's step counter
@@ -168,7 +192,7 @@ def _loop(run: Run, name: str, pressure: float, stop, advance, max_steps: int, d
         c = eng.check(run.final_frictionless)
         run._record(name, c, pressure)
         r = row(c)
-        r["cpu_s"] = run.cpu_before + _time.process_time() - run.cpu_start
+        r["cpu_s"] = _cpu(run)
         for k in FIELDS:
             run.log[k].append(r[k])
         label = f"{name} ea={r['eps_a']:.5f} q/P={r['q_p']:+.4f} ev={r['eps_v']:+.5f}"
@@ -309,7 +333,7 @@ def loading_rows(record: dict) -> dict:
     return {k: np.asarray(v)[sel] for k, v in record.items() if np.asarray(v).shape == kind.shape}
 
 
-def _moving_average(x: np.ndarray, eps: np.ndarray, width: float) -> np.ndarray:
+def moving_average(x: np.ndarray, eps: np.ndarray, width: float) -> np.ndarray:
     """Mean of x over the rows with ε in [ε_k − width/2, ε_k + width/2] (the record is
     sampled uniformly in time, hence nearly so in ε)."""
     c = np.concatenate([[0.0], np.cumsum(x)])
@@ -318,37 +342,69 @@ def _moving_average(x: np.ndarray, eps: np.ndarray, width: float) -> np.ndarray:
     return (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
 
 
-def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: float = 0.1) -> dict:
+def correlated_sem(x: np.ndarray, eps: np.ndarray) -> tuple[float, float]:
+    """(ℓ, standard error of the mean of x) for a noisy record x(ε) sampled nearly uniformly.
+
+    ℓ: the lag in ε over which the autocorrelation of x − x̄ stays above 1/e; the mean then
+    has about (ε_max − ε_min)/(2ℓ) independent values, so s.e. = std · √(min(1, 2ℓ/Δε)).
+    NaN for fewer than 8 samples or a constant record.
+    """
+    x = np.asarray(x, float)
+    span = float(eps[-1] - eps[0]) if len(eps) > 1 else 0.0
+    if x.size < 8 or np.ptp(x) == 0 or span <= 0:
+        return math.nan, math.nan
+    x = x - x.mean()
+    ac = np.correlate(x, x, mode="full")[x.size - 1:] / np.dot(x, x)
+    below = np.nonzero(ac < math.exp(-1.0))[0]
+    ell = float(below[0] * span / (x.size - 1)) if below.size else span
+    return ell, float(x.std() * math.sqrt(min(1.0, 2.0 * ell / span)))
+
+
+def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: float = 0.1,
+                     critical_from: float | None = None) -> dict:
     """Peak, critical state and boundary-condition statistics of a triaxial record.
 
     smooth: width in ε_a of the moving average used to locate the peak (the raw chunk means
     fluctuate, and the maximum of noisy data is biased upwards); critical_window: the last
-    stretch of ε_a averaged as the critical state (only if the test went beyond twice that).
+    stretch of ε_a averaged as the critical state (only if the test went beyond twice that);
+    critical_from: average over ε_a ≥ this instead (tests carried to large strains).
     Friction angles from q/P = 2 sin φ/(1 − sin φ).  Lateral stress: mean and r.m.s. of
     σ̄_aa/P − 1 over the loading rows, and the worst mean over windows of ε_a width ``smooth``.
+    Critical state: means over the window, q/P's standard deviation, the standard error of
+    its mean (:func:`correlated_sem`) and the standard deviation of the smoothed curve there
+    (``q_smooth_std``: the noise against which a maximum of the smoothed curve is judged).
+    ``phi_max``: the densest state of the loading (the end of contraction) and its ε_a.
     """
     r = loading_rows(record)
     ea = r["eps_a"]
     if ea.size < 2:
         return {"n_rows": int(ea.size)}
     q = r["q_p"]
-    qs = _moving_average(q, ea, smooth)
+    qs = moving_average(q, ea, smooth)
     k = int(np.argmax(qs))
     out = {"n_rows": int(ea.size), "eps_a_max": float(ea[-1]), "q_peak_p": float(qs[k]), "eps_peak": float(ea[k]),
            "phi_peak_deg": friction_angle(float(qs[k])), "ev_max": float(np.max(r["eps_v"])),
-           "ev_final": float(r["eps_v"][-1]), "phi_initial": float(r["phi"][0]), "smooth": smooth}
+           "ev_final": float(r["eps_v"][-1]), "phi_initial": float(r["phi"][0]), "smooth": smooth,
+           "phi_max": float(np.max(r["phi"])), "eps_phi_max": float(ea[int(np.argmax(r["phi"]))]),
+           "phi_at_peak": float(r["phi"][k])}
     lat = np.concatenate([r["s1_p"] - 1.0, r["s2_p"] - 1.0])
-    win = np.maximum(np.abs(_moving_average(r["s1_p"] - 1.0, ea, smooth)),
-                     np.abs(_moving_average(r["s2_p"] - 1.0, ea, smooth)))
+    win = np.maximum(np.abs(moving_average(r["s1_p"] - 1.0, ea, smooth)),
+                     np.abs(moving_average(r["s2_p"] - 1.0, ea, smooth)))
     out["lateral"] = {"mean": float(lat.mean()), "rms": float(np.sqrt(np.mean(lat**2))),
                       "worst_window_mean": float(win[ea >= smooth].max()) if np.any(ea >= smooth) else math.nan}
-    if ea[-1] >= 2 * critical_window:
-        cs = ea >= ea[-1] - critical_window
+    if critical_from is not None:
+        start = critical_from if ea[-1] > critical_from else math.inf
+    else:
+        start = ea[-1] - critical_window if ea[-1] >= 2 * critical_window else math.inf
+    cs = ea >= start
+    if np.count_nonzero(cs) >= 2:
         qc = q[cs]
         # dilatancy in the window: slope of ε_v(ε_a) by least squares (≈ 0 at the critical state)
         slope = float(np.polyfit(ea[cs], r["eps_v"][cs], 1)[0])
+        ell, sem = correlated_sem(qc, ea[cs])
         out["critical"] = {
             "window": [float(ea[cs][0]), float(ea[-1])], "q_p": float(qc.mean()), "q_p_std": float(qc.std()),
+            "q_p_sem": sem, "correlation_length": ell, "q_smooth_std": float(qs[cs].std()),
             "phi_deg": friction_angle(float(qc.mean())), "solid_fraction": float(r["phi"][cs].mean()),
             "solid_fraction_std": float(r["phi"][cs].std()), "zstar": float(r["zstar"][cs].mean()),
             "n3_2": float(np.nanmean(r["n3_2"][cs])), "n3_4": float(np.nanmean(r["n3_4"][cs])),
@@ -442,7 +498,9 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
     if "start_pressure" not in run.results:
         run.results["start_pressure"] = float(np.trace(run.engine.check(fr).stress) / 3.0)
     if abs(run.results["start_pressure"] / pressure - 1.0) > 0.02:
+        cpu0 = _cpu(run)
         compact(run, "compact", pressure, law)
+        _pad_compaction_rows(run, cpu0)
 
     def prep_row(c):
         return _row(run.engine, c, PREPARE, pressure, None, None, fr)
