@@ -46,14 +46,16 @@ def analyse(label: str, path: Path, start: float) -> dict:
     if end < start + 0.05:
         raise InputError(f"{path}: the test ends at eps_a = {end:.3f}, not beyond --from {start} + 0.05")
     sm = triaxial_summary(rec, critical_from=start)
-    res = io.load_results(path).get("triaxial", {})
+    res = io.load_results(path).get("triaxial", {})  # the test's parameters and step count
     c = sm["critical"]
     excess = sm["q_peak_p"] - c["q_p"]
-    return {"label": label, "file": str(path), "phi_initial": sm["phi_initial"], "zstar_initial": float(rows["zstar"][0]),
+    return {"label": label, "file": str(path), "zeta": res.get("zeta"), "inertia_number": res.get("inertia_number"),
+            "phi_initial": sm["phi_initial"], "zstar_initial": float(rows["zstar"][0]),
             "eps_end": end, "q_peak_p": sm["q_peak_p"], "eps_peak": sm["eps_peak"], "phi_at_peak": sm["phi_at_peak"],
             "phi_max": sm["phi_max"], "eps_phi_max": sm["eps_phi_max"], "critical": c,
             "excess": excess, "excess_relative": excess / c["q_p"], "excess_in_smooth_std": excess / c["q_smooth_std"],
-            "steps": res.get("steps"), "cpu_s": res.get("cpu_seconds_this_process"), "record": rec}
+            # the log's CPU clock continues over resumed processes (the result's own counts only the last)
+            "steps": res.get("steps"), "cpu_s": float(np.nanmax(rec["cpu_s"])), "record": rec}
 
 
 def _spread(values, fmt: str) -> str:
@@ -69,13 +71,13 @@ def report(rows: list[dict], start: float) -> list[str]:
              "correlation length of its fluctuations).  Maximum: of q/P smoothed over 0.01 of ε_a, with Φ there; "
              "Φ_max: the densest state of the loading.  Excess = maximum − q/P_c, in units of the smoothed "
              "curve's standard deviation s in the window (≤ 3: no peak in the slow validation test).", "",
-             "| sample | Φ0 | z*0 | ε end | max q/P | ε at max | Φ at max | Φ_max (ε) | q/P_c | ℓ | φ_c (°) | Φ_c | z*_c "
-             "| ⟨n3²⟩_c | dilatancy_c | excess | excess / s | steps | CPU s |", "|" + "---|" * 19]
+             "| sample | ζ | I | Φ0 | z*0 | ε end | max q/P | ε at max | Φ at max | Φ_max (ε) | q/P_c | ℓ | φ_c (°) | Φ_c | z*_c "
+             "| ⟨n3²⟩_c | dilatancy_c | excess | excess / s | steps | CPU s |", "|" + "---|" * 21]
     for r in rows:
         c = r["critical"]
         cpu = f"{r['cpu_s']:.0f}" if r["cpu_s"] is not None else "-"
         lines.append(
-            f"| {r['label']} | {r['phi_initial']:.4f} | {r['zstar_initial']:.3f} | {r['eps_end']:.3f} | "
+            f"| {r['label']} | {r['zeta']:g} | {r['inertia_number']:g} | {r['phi_initial']:.4f} | {r['zstar_initial']:.3f} | {r['eps_end']:.3f} | "
             f"{r['q_peak_p']:.3f} | {r['eps_peak']:.3f} | {r['phi_at_peak']:.4f} | {r['phi_max']:.4f} "
             f"({r['eps_phi_max']:.3f}) | {c['q_p']:.3f} ± {c['q_p_sem']:.3f} | {c['correlation_length']:.3f} | "
             f"{c['phi_deg']:.2f} | {c['solid_fraction']:.4f} | {c['zstar']:.3f} | {c['n3_2']:.4f} | "

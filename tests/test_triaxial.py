@@ -361,53 +361,80 @@ def _validation_packings():
             for s in ("A", "D") for seed in (1, 2)}
 
 
+#: a record reaching this strain gets its critical state from ε_a ≥ CRITICAL_FROM (docs/triaxial.md:
+#: q/P still falls between 0.2 and 0.3, and is flat from 0.3 to 0.6); shorter ones from their last 0.1
+CRITICAL_FROM, LONG = 0.3, 0.4
+
+
 def _validation_records():
     """Triaxial records {label: log}: the recorded tests in $QS_TRIAXIAL_RESULTS (outputs of
-    ``quasistatic triaxial ... --inertia-number 1e-3 --to 0.3``, named A*_triax.h5 and
-    D*_triax.h5), else tests run here on the validation packings."""
+    ``quasistatic triaxial ... --inertia-number 1e-3``, files LABEL[_…].h5: A<k> dense A,
+    D<k> recipe D, L<k> looser D samples), else tests to 0.6 run here on the validation
+    packings (about 15 CPU minutes each)."""
     folder = os.environ.get("QS_TRIAXIAL_RESULTS")
     if folder:
-        files = sorted(Path(folder).glob("[AD][0-9]*_triax.h5"))
-        assert files, f"{folder}: no A*_triax.h5 / D*_triax.h5"
-        return {f.name.split("_")[0]: io.load_log(f) for f in files}
-    return {k: triaxial_compression(p, P, to=0.3, inertia_number=1e-3, progress=False).record
+        files = sorted(Path(folder).glob("[ADL][0-9]*.h5"))
+        assert files, f"{folder}: no A*.h5 / D*.h5 / L*.h5 records"
+        return {f.name.split("_")[0].removesuffix(".h5"): io.load_log(f) for f in files}
+    return {k: triaxial_compression(p, P, to=0.6, inertia_number=1e-3, progress=False).record
             for k, p in _validation_packings().items()}
 
 
-@pytest.mark.slow
-def test_validation_dense_peaks_loose_does_not_same_critical_state():
-    """N = 4000, P = 100 kPa, μ = 0.3, I = 1e-3 (review Fig. 6b, docs/triaxial.md): A samples
-    peak and dilate, D samples do not peak; both reach the same critical state, φc ≈ 20°,
-    Φc ≈ 0.596.
-
-    "Peak": the maximum of the q/P curve smoothed over 0.01 of ε_a against the last 0.1 of
-    ε_a (plateau): a peak stands more than 10 standard deviations s of the smoothed curve on
-    the plateau above its mean, no peak means within 3 s (the maximum of ~10 independent
-    windows of noise).  Same critical state: A and D plateaus within 0.1 in q/P (≈ 2°) and
-    0.005 in Φ (the sample-to-sample spread measured at N = 1000, which shrinks as N^-1/2).
-    Values: the review's φc = 20° and Φc = 0.596 within 2.5° and 0.006 (its N = 4000
-    spread and the ≈ −1.5° offset measured at N = 1000).  At N = 1000 the D samples showed
-    a mild maximum (13–18 % above the plateau, docs/triaxial.md): this test checks whether
-    it persists at N = 4000."""
-    from quasistatic.md.triaxial import moving_average, loading_rows, triaxial_summary
+def _validation_summaries():
+    """{label: (summary, max of the smoothed q/P, its critical value, s)}: s the standard
+    deviation of the smoothed curve over the critical window (the noise a maximum is judged by)."""
+    from quasistatic.md.triaxial import loading_rows, triaxial_summary
 
     out = {}
     for k, record in _validation_records().items():
-        rows = loading_rows(record)
-        qs = moving_average(rows["q_p"], rows["eps_a"], 0.01)
-        late = rows["eps_a"] >= rows["eps_a"][-1] - 0.1
-        out[k] = (triaxial_summary(record), qs.max(), qs[late].mean(), qs[late].std())
-    for k, (sm, qmax, plateau, s) in out.items():
+        long = loading_rows(record)["eps_a"][-1] >= LONG
+        sm = triaxial_summary(record, critical_from=CRITICAL_FROM if long else None)
+        cs = sm["critical"]
+        out[k] = (sm, sm["q_peak_p"], cs["q_p"], cs["q_smooth_std"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def validation():
+    return _validation_summaries()
+
+
+@pytest.mark.slow
+def test_validation_dense_peaks_and_all_reach_the_same_critical_state(validation):
+    """N = 4000, P = 100 kPa, μ = 0.3, I = 1e-3 (review Fig. 6b, docs/triaxial.md): A samples
+    peak and dilate; A and D samples reach the same critical state, φc ≈ 20°, Φc ≈ 0.596.
+
+    "Peak": the maximum of q/P smoothed over 0.01 of ε_a stands more than 10 standard
+    deviations s of the smoothed curve over the critical window above the critical value.
+    Same critical state: group means within 0.1 in q/P (≈ 2°) and 0.005 in Φ (the
+    sample-to-sample spread measured at N = 1000, which shrinks as N^-1/2).  Values: the
+    review's φc = 20° and Φc = 0.596 within 2.5° and 0.006 (its N = 4000 spread and the
+    ≈ −2° offset measured here)."""
+    groups = {}
+    for k, (sm, qmax, qc, s) in validation.items():
         cs = sm["critical"]
         assert abs(cs["phi_deg"] - 20.0) <= 2.5, (k, cs)
         assert abs(cs["solid_fraction"] - 0.596) <= 0.006, (k, cs)
         if k.startswith("A"):
-            assert qmax > plateau + 10 * s, (k, qmax, plateau, s)
+            assert qmax > qc + 10 * s, (k, qmax, qc, s)
             assert sm["ev_final"] < sm["ev_max"] - 0.02, (k, sm)  # dilates after a small contraction
-        else:
-            assert qmax <= plateau + 3 * s, (k, qmax, plateau, s)
-    qa = [v[0]["critical"]["q_p"] for k, v in out.items() if k.startswith("A")]
-    qd = [v[0]["critical"]["q_p"] for k, v in out.items() if k.startswith("D")]
-    fa = [v[0]["critical"]["solid_fraction"] for k, v in out.items() if k.startswith("A")]
-    fd = [v[0]["critical"]["solid_fraction"] for k, v in out.items() if k.startswith("D")]
-    assert abs(np.mean(qa) - np.mean(qd)) <= 0.1 and abs(np.mean(fa) - np.mean(fd)) <= 0.005
+        groups.setdefault(k[0], []).append((cs["q_p"], cs["solid_fraction"]))
+    assert "A" in groups and "D" in groups, sorted(validation)
+    means = np.array([np.mean(v, axis=0) for v in groups.values()])
+    assert np.ptp(means[:, 0]) <= 0.1 and np.ptp(means[:, 1]) <= 0.005, groups
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="not reproduced (docs/triaxial.md, 'Large strains and looser samples'): "
+                   "the D samples (start 0.598-0.599) and looser ones started at 0.591 rise to a maximum 10-13 % "
+                   "(3.0-4.8 s) above their critical state at eps_a = 0.1-0.2, whatever the damping (0.05, 0.98), "
+                   "the rate (1e-3 to 1e-4) or the F_T rescaling; only the loosest (0.582) does not; the review's "
+                   "D samples rise to the plateau without one")
+def test_validation_loose_samples_do_not_peak(validation):
+    """The review's D samples rise gradually to the critical state: the maximum of the
+    smoothed q/P within 3 s of the critical value (the largest of ~15 independent windows
+    of noise, ℓ ≈ 0.01 over 0.3 of ε_a, exceeds 3 s with probability ≈ 2 %)."""
+    loose = {k: v for k, v in validation.items() if k[0] in "DL"}
+    assert loose
+    for k, (sm, qmax, qc, s) in loose.items():
+        assert qmax <= qc + 3 * s, (k, qmax, qc, s)
