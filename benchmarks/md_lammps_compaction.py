@@ -215,6 +215,23 @@ def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_dampin
                                                               "kinetic": s.criteria.kinetic}}
 
 
+def granular_setup(p: dict, data: str, tangential: str) -> str:
+    """The LAMMPS lines that read ``data`` and set the Hertz–Mindlin law (E, ν, the Tsuji
+    restitution of ``p``; ``tangential`` the tangential model), neighbours and integrator."""
+    return f"""units si
+atom_style sphere
+boundary p p p
+newton on
+comm_modify vel yes
+read_data {data}
+pair_style granular
+pair_coeff * * hertz/material {p['E']!r} {p['tsuji_e']!r} {p['nu']!r} {tangential} damping tsuji
+neighbor {p['skin']!r} bin
+neigh_modify delay 0 every 1 check yes
+fix nve all nve/sphere
+timestep {p['dt']!r}"""
+
+
 def lammps_input(p: dict, data: str, max_steps: int) -> str:
     """The LAMMPS input of one compaction (paths relative to the run folder)."""
     c = p["criteria"]
@@ -226,18 +243,7 @@ def lammps_input(p: dict, data: str, max_steps: int) -> str:
     n_chunks = max_steps // chunk
     return f"""# compaction of a granular gas to P* = {p['pressure']:g} Pa and static equilibrium (state {p['state']})
 # written by benchmarks/md_lammps_compaction.py
-units si
-atom_style sphere
-boundary p p p
-newton on
-comm_modify vel yes
-read_data {data}
-pair_style granular
-pair_coeff * * hertz/material {p['E']!r} {p['tsuji_e']!r} {p['nu']!r} {tang} damping tsuji
-neighbor {p['skin']!r} bin
-neigh_modify delay 0 every 1 check yes
-fix nve all nve/sphere
-timestep {p['dt']!r}
+{granular_setup(p, data, tang)}
 
 variable Pt equal {p['pressure']!r}
 compute p all pressure NULL virial

@@ -250,7 +250,7 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_p
     axes[1, 2].axhline(0.2, color="0.5", ls=":", lw=1, label="isotropic 1/5")
     for ax in axes[1]:
         ax.set_xlabel(r"axial strain $\epsilon_a$")
-    axes[0, 0].legend(fontsize=7, loc="lower right")
+    axes[0, 0].legend(fontsize=7, loc="best")
     for ax in (axes[0, 2], axes[1, 1], axes[1, 2]):
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
