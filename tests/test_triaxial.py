@@ -428,8 +428,8 @@ def test_validation_dense_peaks_and_all_reach_the_same_critical_state(validation
 @pytest.mark.xfail(strict=True, reason="not reproduced (docs/triaxial.md, 'Large strains and looser samples'): "
                    "the D samples (start 0.598-0.599) and looser ones started at 0.591 rise to a maximum 10-13 % "
                    "(3.0-4.8 s) above their critical state at eps_a = 0.1-0.2, whatever the damping (0.05, 0.98), "
-                   "the rate (1e-3 to 1e-4) or the F_T rescaling; only the loosest (0.582) does not; the review's "
-                   "D samples rise to the plateau without one")
+                   "the rate (1e-3 to 1e-4), the F_T rescaling or the cell (N = 16 000), and in LAMMPS too; only "
+                   "the loosest (0.582) does not; the review's D samples rise to the plateau without one")
 def test_validation_loose_samples_do_not_peak(validation):
     """The review's D samples rise gradually to the critical state: the maximum of the
     smoothed q/P within 3 s of the critical value (the largest of ~15 independent windows
