@@ -50,6 +50,21 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path):
     assert [x.name for x in tmp_path.iterdir()] == ["p.h5"]
 
 
+def test_written_files_get_the_usual_mode(tmp_path):
+    """Files are written through a private temporary (mkstemp, 0600); the result has the mode
+    a plain open() gives under the current umask (set here to 022: 0644)."""
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        f = tmp_path / "p.h5"
+        io.save(f, lattice("fcc", 2))
+        assert stat.S_IMODE(f.stat().st_mode) == 0o644
+    finally:
+        os.umask(old)
+
+
 def test_bad_files(tmp_path):
     f = tmp_path / "p.h5"
     io.save(f, lattice("fcc", 2))
