@@ -62,6 +62,7 @@ def cmd_run(args) -> int:
     from quasistatic.md import Engine, triaxial_compression
 
     Engine.UNLOADING_RESCALE = not args.no_rescale
+    Engine.AFFINE_CONTACT_VELOCITY = not args.no_affine
 
     files = dict(item.split("=", 1) for item in args.files.split(","))
     for label, path in files.items():
@@ -75,7 +76,7 @@ def cmd_run(args) -> int:
                 cpu = time.process_time() - t0
                 rec = {"label": label, "file": str(path), "index": args.index, "n": pack.n,
                        "pressure": args.pressure, "inertia": inertia, "zeta": zeta, "to": args.to,
-                       "unloading_rescale": not args.no_rescale,
+                       "unloading_rescale": not args.no_rescale, "affine_contact_velocity": not args.no_affine,
                        "summary": res.summary, "cpu_s": cpu, "steps": int(res.info.get("steps", 0)),
                        "load_start": load0, "load_end": os.getloadavg()[0], "versions": _versions(),
                        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -112,15 +113,18 @@ def cmd_report(args) -> int:
              "standard error of the mean with one independent value per 2ℓ; dilatancy = −dε_v/dε_a "
              "fitted there.", "",
              "F_T rescaled: the tangential springs rescaled by K_T(h)/K_T(h_old) on unloading (the law of "
-             "docs/science.md §1; \"no\": `run --no-rescale`, an experiment on the incremental law).", "",
-             "| sample | N | I | ζ | F_T rescaled | peak q/P | ε_peak | crit. q/P | ℓ | s.e. | φ_c (°) | Φ_c | z*_c | "
+             "docs/science.md §1; \"no\": `run --no-rescale`, an experiment on the incremental law).  L l: the "
+             "affine part of the contacts' relative velocity included (\"no\": `run --no-affine`, an experiment).", "",
+             "| sample | N | I | ζ | F_T rescaled | L l | peak q/P | ε_peak | crit. q/P | ℓ | s.e. | φ_c (°) | Φ_c | z*_c | "
              "dilatancy | steps | CPU s | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in sorted(recs, key=lambda r: (r["label"], -r["inertia"], -r["zeta"], not r.get("unloading_rescale", True))):
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(recs, key=lambda r: (r["label"], -r["inertia"], -r["zeta"], not r.get("unloading_rescale", True),
+                                         not r.get("affine_contact_velocity", True))):
         s, c = r["summary"], r["summary"].get("critical", {})
         ell, se = _correlation(r["curve"], c)
         lines.append(f"| {r['label']} | {r['n']} | {r['inertia']:g} | {r['zeta']:g} | "
-                     f"{'yes' if r.get('unloading_rescale', True) else 'no'} | {s['q_peak_p']:.3f} | "
+                     f"{'yes' if r.get('unloading_rescale', True) else 'no'} | "
+                     f"{'yes' if r.get('affine_contact_velocity', True) else 'no'} | {s['q_peak_p']:.3f} | "
                      f"{s['eps_peak']:.3f} | {c.get('q_p', np.nan):.3f} ± {c.get('q_p_std', np.nan):.3f} | "
                      f"{ell:.3f} | {se:.3f} | {c.get('phi_deg', np.nan):.2f} | {c.get('solid_fraction', np.nan):.4f} | "
                      f"{c.get('zstar', np.nan):.3f} | {c.get('dilatancy', np.nan):+.3f} | {r['steps']} | "
@@ -154,7 +158,8 @@ def _plot(recs, path: Path) -> None:
         ax_q, ax_v = axes[0, j], axes[1, j]
         for r in sorted((r for r in recs if r["label"] == label), key=lambda r: (-r["inertia"], -r["zeta"])):
             cv = r["curve"]
-            name = f"I = {r['inertia']:g}, ζ = {r['zeta']:g}" + ("" if r.get("unloading_rescale", True) else ", no F_T rescaling")
+            name = (f"I = {r['inertia']:g}, ζ = {r['zeta']:g}" + ("" if r.get("unloading_rescale", True) else ", no F_T rescaling")
+                    + ("" if r.get("affine_contact_velocity", True) else ", no L l"))
             ax_q.plot(cv["eps_a"], cv["q_p"], lw=0.9, label=name)
             ax_v.plot(cv["eps_a"], cv["eps_v"], lw=0.9, label=name)
         ax_q.set_title(f"{label} (N = {recs[0]['n']})")
@@ -182,6 +187,9 @@ def main(argv=None) -> int:
     p.add_argument("--to", type=float, default=0.3)
     p.add_argument("--no-rescale", action="store_true",
                    help="Hertz-Mindlin springs not rescaled on unloading (Engine.UNLOADING_RESCALE = False)")
+    p.add_argument("--no-affine", action="store_true",
+                   help="contact relative velocity without its affine part L l (Engine.AFFINE_CONTACT_VELOCITY = "
+                        "False: what a code deforming the cell by remapping positions computes)")
     p.add_argument("--quiet", action="store_true")
     sub.add_parser("report")
     args = ap.parse_args(argv)

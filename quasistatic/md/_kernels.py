@@ -62,8 +62,10 @@ N_IPAR = 6
 
 
 #: law codes: 0 Hertz–Mindlin, 1 linear, 2 Hertz–Mindlin without the rescaling of the
-#: tangential spring on unloading (an experiment on the incremental law, docs/triaxial.md)
-LAW_HERTZ, LAW_LINEAR, LAW_HERTZ_NO_RESCALE = 0, 1, 2
+#: tangential spring on unloading (an experiment on the incremental law, docs/triaxial.md),
+#: 3 Hertz–Mindlin with the contacts' relative velocity taken without its affine part L l
+#: (an experiment: what a code that deforms the cell by remapping positions computes)
+LAW_HERTZ, LAW_LINEAR, LAW_HERTZ_NO_RESCALE, LAW_HERTZ_NO_AFFINE = 0, 1, 2, 3
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -328,7 +330,7 @@ def contact_block(blk, m, law, c1, c2, c3, mu, zz, dt, update, acc):
     Branch-free (selects only) so that it vectorises; ``update`` is a constant.
     """
     hertz = law != 1
-    rescale = law == 0
+    rescale = law == 0 or law == 3
     s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
     m0 = m1 = m2 = bm = eel = sfn = 0.0
     for c in range(m):
@@ -510,6 +512,8 @@ def pair_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
     g00, g01, g02 = L[0, 0], L[0, 1], L[0, 2]
     g10, g11, g12 = L[1, 0], L[1, 1], L[1, 2]
     g20, g21, g22 = L[2, 0], L[2, 1], L[2, 2]
+    if law == 3:  # LAW_HERTZ_NO_AFFINE: the relative velocity without L l
+        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
     if full:
         for i in range(cnt.shape[0]):
             cnt[i] = 0

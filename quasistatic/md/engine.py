@@ -87,6 +87,10 @@ class Engine:
     #: of docs/science.md §1).  False: kept as they are (an experiment on the incremental
     #: law only: unloading may then release more energy than was stored).  Read by set_law.
     UNLOADING_RESCALE = True
+    #: the contacts' relative velocity includes the affine part L l of the cell's deformation
+    #: (the law).  False: without it, as a code that deforms the cell by remapping positions
+    #: and uses the grains' own velocities (an experiment, docs/triaxial.md).  Read by set_law.
+    AFFINE_CONTACT_VELOCITY = True
 
     def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
                  zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None,
@@ -145,6 +149,8 @@ class Engine:
         code, c1, c2, c3 = law_constants(law)
         if code == K.LAW_HERTZ and not self.UNLOADING_RESCALE:
             code = K.LAW_HERTZ_NO_RESCALE
+        if code == K.LAW_HERTZ and not self.AFFINE_CONTACT_VELOCITY:
+            code = K.LAW_HERTZ_NO_AFFINE
         self.law = law
         self.ipar[K.I_LAW] = code
         self.par[[K.P_C1, K.P_C2, K.P_C3, K.P_MU]] = [c1, c2, c3, law.mu]
