@@ -415,3 +415,38 @@ def test_pair_list_puts_contacts_first():
     assert npair == e.npair
     mine = {(a, b, *k) for a, b, k in zip(e.pi[:npair], e.pj[:npair], map(tuple, e.pk[:npair]))}
     assert mine == {(a, b, *k) for a, b, k in zip(pi[:npair], pj[:npair], map(tuple, pk[:npair]))}
+
+
+@pytest.mark.parametrize("affine", [True, False])
+def test_affine_deformation_loads_the_tangential_spring(monkeypatch, affine):
+    """Two grains at rest in contact along n = (1, 0, 1)/√2, the cell shortened along z at
+    the rate ε̇ (all axes prescribed): the contact points move apart with the affine field
+    L l, whose tangential part L l − (n·L l) n has the length ε̇ |l| / 2 here, so the spring
+    grows by K_T ε̇ |l| dt / 2 per step.  Over a strain of 2e-4 the overlap grows by 5 %, so
+    K_T is taken at the mid overlap (error O((Δh/h)²) ≈ 1e-3; the normal turns by 1e-4 rad):
+    tolerance 1 %.  With the experiment switch AFFINE_CONTACT_VELOCITY = False the grains'
+    own velocities (zero: infinitely heavy grains) are used, as a code that deforms the cell
+    by remapping positions does: no tangential force (below 1e-20 of it)."""
+    monkeypatch.setattr(Engine, "AFFINE_CONTACT_VELOCITY", affine)
+    law = HertzMindlin(70e9, 0.3, 10.0)  # no sliding
+    d = 2 * R - 2e-6
+    pos = np.array([[4e-3, 5e-3, 4e-3], [4e-3 + d / math.sqrt(2), 5e-3, 4e-3 + d / math.sqrt(2)]])
+    e = kinematic(Engine(pos, [R, R], Box.cubic(10e-3), law, RHO))
+    dt, rate, nsteps = 1e-8, 10.0, 2000
+
+    def overlap():
+        return 2 * R - np.linalg.norm((e.s[1] - e.s[0]) @ e.H.T)
+
+    e.set_dt(dt)
+    e.set_axis_control((0.0, 0.0, 0.0), (False, False, False), (0.0, 0.0, -rate), tau=1.0, rate_cap=1e3)
+    h0 = overlap()
+    e.run(nsteps)
+    h1 = overlap()
+    assert h1 / h0 - 1 == pytest.approx(0.05, abs=0.01)
+    kt_mid = 8 * law.g_star * math.sqrt(0.5 * R * 0.5 * (h0 + h1))
+    expected = kt_mid * rate * dt * nsteps * d / 2
+    ft = np.linalg.norm(e.ft[0])
+    if affine:
+        assert ft == pytest.approx(expected, rel=1e-2)
+    else:
+        assert ft < 1e-20 * expected
