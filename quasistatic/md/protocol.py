@@ -318,22 +318,36 @@ def _score(s: Settings, target: float):
     return lambda c: max(s.criteria.errors(c, target).values())
 
 
-def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | None = None) -> Check:
-    """Damped MD under isotropic pressure control until P ≈ P* (loosely): gas phase with the
-    fast rate cap while Φ < phi_dense, then the quasi-static cap."""
+def _pressure_phase(run: Run, name: str, pressure: float, law: Law, zeta: float, fire: bool, inertia: float):
+    """Start (or resume) phase ``name`` under isotropic pressure control at ``pressure`` (Pa):
+    law, damping ``zeta``, time step, FIRE on or off, rate cap ``inertia`` / τ_i, set when the
+    phase starts.  (engine, τ_i, steps done, step cap), or None if the phase is already done."""
     s = run.settings
     setup, done = run.begin(name)
     if done < 0:
-        return run.last_check
+        return None
     eng = run.engine
     ti = eng.inertial_time(pressure)
     if setup:
         eng.set_law(law)
-        eng.set_damping(_zeta(s, law) if zeta is None else zeta)
+        eng.set_damping(zeta)
         eng.set_dt(_dt(eng, s, pressure))
-        eng.set_fire(False)
-        eng.set_pressure_control(pressure, _tau(s, law) * ti, s.inertia_gas / ti)
-    max_steps = int(s.max_inertial_times * ti / eng.dt)
+        if fire:
+            eng.set_fire(True, s.fire_dt_max)
+        else:
+            eng.set_fire(False)
+        eng.set_pressure_control(pressure, _tau(s, law) * ti, inertia / ti)
+    return eng, ti, done, int(s.max_inertial_times * ti / eng.dt)
+
+
+def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | None = None) -> Check:
+    """Damped MD under isotropic pressure control until P ≈ P* (loosely): gas phase with the
+    fast rate cap while Φ < phi_dense, then the quasi-static cap."""
+    s = run.settings
+    phase = _pressure_phase(run, name, pressure, law, _zeta(s, law) if zeta is None else zeta, False, s.inertia_gas)
+    if phase is None:
+        return run.last_check
+    eng, ti, done, max_steps = phase
 
     def stop(c: Check, done: int) -> bool:
         # switch the rate cap when the assembly gets dense; far from the target pressure,
@@ -353,18 +367,10 @@ def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | Non
 def equilibrate(run: Run, name: str, pressure: float, law: Law) -> Check:
     """FIRE-assisted damped MD under pressure control until all criteria hold."""
     s = run.settings
-    setup, done = run.begin(name)
-    if done < 0:
+    phase = _pressure_phase(run, name, pressure, law, _zeta(s, law), True, s.inertia)
+    if phase is None:
         return run.last_check
-    eng = run.engine
-    ti = eng.inertial_time(pressure)
-    if setup:
-        eng.set_law(law)
-        eng.set_damping(_zeta(s, law))
-        eng.set_dt(_dt(eng, s, pressure))
-        eng.set_fire(True, s.fire_dt_max)
-        eng.set_pressure_control(pressure, _tau(s, law) * ti, s.inertia / ti)
-    max_steps = int(s.max_inertial_times * ti / eng.dt)
+    eng, ti, done, max_steps = phase
     c = run.loop(name, pressure, _equilibrium_stop(s, pressure), max_steps, done, best_of=_score(s, pressure))
     eng.set_fire(False)
     return c
