@@ -151,7 +151,7 @@ def curve(text: str, pressure: float) -> dict:
     ev = 1.0 - col["lx"] * col["ly"] * col["lz"] / (col["lx"][0] * col["ly"][0] * col["lz"][0])
     q = (col["pzz"] - 0.5 * (col["pxx"] + col["pyy"])) / pressure
     return {"eps_a": ea, "q_p": q, "eps_v": ev, "s1_p": col["pxx"] / pressure, "s2_p": col["pyy"] / pressure,
-            "step": col["step"], "cpu": col["cpu"]}
+            "step": col["step"]}  # (thermo's cpu column restarts with every run command: not kept)
 
 
 def cmd_run(args) -> int:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from quasistatic import Box, HertzMindlin, Linear
+from quasistatic.errors import InputError
 from quasistatic.md import Engine
 from quasistatic.md import _kernels as K
 from quasistatic.md.engine import law_constants
@@ -450,3 +451,12 @@ def test_affine_deformation_loads_the_tangential_spring(monkeypatch, affine):
         assert ft == pytest.approx(expected, rel=1e-2)
     else:
         assert ft < 1e-20 * expected
+
+
+def test_the_law_experiments_are_one_at_a_time(monkeypatch):
+    """The two experiment switches select separate kernel law codes; both off would silently
+    run only one of them, so it is refused."""
+    monkeypatch.setattr(Engine, "UNLOADING_RESCALE", False)
+    monkeypatch.setattr(Engine, "AFFINE_CONTACT_VELOCITY", False)
+    with pytest.raises(InputError, match="one at a time"):
+        pair(HertzMindlin(70e9, 0.3, 0.3))

@@ -147,6 +147,9 @@ class Engine:
     # ------------------------------------------------------------------ settings
     def set_law(self, law: Law) -> None:
         code, c1, c2, c3 = law_constants(law)
+        if not (self.UNLOADING_RESCALE or self.AFFINE_CONTACT_VELOCITY):
+            raise InputError("Engine: UNLOADING_RESCALE and AFFINE_CONTACT_VELOCITY are separate experiments; "
+                             "switch off one at a time")
         if code == K.LAW_HERTZ and not self.UNLOADING_RESCALE:
             code = K.LAW_HERTZ_NO_RESCALE
         if code == K.LAW_HERTZ and not self.AFFINE_CONTACT_VELOCITY:
