@@ -17,7 +17,7 @@ from .errors import InputError
 from .io import atomic_path
 
 __all__ = ["plot_texture", "plot_force_distribution", "plot_slice", "plot_triaxial", "plot_orientation_path",
-           "plot_path_moduli", "plot_tangent_check"]
+           "plot_path_moduli", "plot_tangent_check", "plot_stress_dilatancy"]
 
 _FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 
@@ -255,6 +255,54 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_p
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
     fig.suptitle(title or "Triaxial compression (lateral stress P held)")
+    return _save(fig, path)
+
+
+def plot_stress_dilatancy(curves, relation, path, *, along=None, title: str | None = None) -> Path:
+    """Stress–dilatancy of triaxial curves (:mod:`quasistatic.md.dilatancy`).
+
+    Left: smoothed q/P against the dilatancy rate d = −dε_v/dε_a (points ε_a ≥
+    relation.eps_min, every other grid point) with the line relation.m + relation.k d and
+    Taylor's slope 1 through the same m.  Right: the smoothed q/P against ε_a of the curves
+    labelled in ``along`` (default: all) with the relation's prediction from their own d
+    (dashed).  ``curves``: list of (label, curve), a curve a dict with eps_a, q_p, eps_v (a
+    record's loading rows); ``relation``: a :class:`~quasistatic.md.dilatancy.StressDilatancy`.
+    """
+    from .md.dilatancy import dilatancy_curve
+
+    curves = list(curves)
+    if not curves:
+        raise InputError("plot_stress_dilatancy: no curves to draw")
+    along = [c[0] for c in curves] if along is None else list(along)
+    unknown = sorted(set(along) - {c[0] for c in curves})
+    if unknown:
+        raise InputError(f"plot_stress_dilatancy: along names unknown curves {unknown}")
+    fig = _figure(11.0, 4.6)
+    ax, bx = fig.subplots(1, 2)
+    lo, hi = 0.0, 0.0
+    for (label, c), col in zip(curves, _label_colors([c[0] for c in curves])):
+        g, q, d = dilatancy_curve(c, relation.width, 0.0, what=f"curve {label}")
+        use = g >= relation.eps_min
+        ax.plot(d[use][::2], q[use][::2], ".", ms=3, color=col, label=label)
+        lo, hi = min(lo, d[use].min()), max(hi, d[use].max())
+        if label in along:
+            bx.plot(g, q, color=col, lw=1.0, label=f"{label}")
+            bx.plot(g[use], relation.predict(d[use]), color=col, lw=1.0, ls="--")
+    x = np.linspace(lo, hi, 2)
+    ax.plot(x, relation.predict(x), "k-", lw=1.2,
+            label=f"q/P = {relation.m:.3f} + {relation.k:.3f} d (r.m.s. {relation.rms:.3f})")
+    ax.plot(x, relation.m + x, "k:", lw=1.0, label="Taylor: slope 1")
+    ax.set_xlabel(r"dilatancy rate $d = -d\epsilon_v/d\epsilon_a$")
+    ax.set_ylabel("q / P")
+    ax.legend(fontsize=7, loc="best", ncol=2)
+    bx.axhline(relation.m, color="k", lw=0.8, ls=":")
+    bx.set_xlabel(r"axial strain $\epsilon_a$")
+    bx.set_ylabel("q / P")
+    bx.set_title(f"solid: q/P; dashed: {relation.m:.3f} + {relation.k:.3f} d from the curve's own d", fontsize=8)
+    bx.legend(fontsize=7, loc="best")
+    for a in (ax, bx):
+        a.grid(alpha=0.3)
+    fig.suptitle(title or f"Stress–dilatancy (moving averages over {relation.width:g} of ε_a)")
     return _save(fig, path)
 
 
