@@ -94,3 +94,16 @@ def test_bad_curves_are_refused_with_the_field_named():
     flat = {"eps_a": c["eps_a"], "q_p": c["q_p"], "eps_v": 0 * c["eps_v"]}
     with pytest.raises(InputError, match="constant"):
         fit_stress_dilatancy([flat])
+
+
+def test_plot_stress_dilatancy(tmp_path):
+    from quasistatic.plots import plot_stress_dilatancy
+
+    rel = fit_stress_dilatancy([_curve(0.03, 1)])
+    out = plot_stress_dilatancy([("A1", _curve(0.03, 1)), ("D1", _curve(0.03, 2))], rel, tmp_path / "sd.png",
+                                along=["D1"])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(InputError, match="unknown curves"):
+        plot_stress_dilatancy([("A1", _curve())], rel, tmp_path / "x.png", along=["Z9"])
+    with pytest.raises(InputError, match="no curves"):
+        plot_stress_dilatancy([], rel, tmp_path / "x.png")

@@ -380,13 +380,18 @@ def _validation_records():
             for k, p in _validation_packings().items()}
 
 
-def _validation_summaries():
+@pytest.fixture(scope="module")
+def validation_records():
+    return _validation_records()
+
+
+def _validation_summaries(records):
     """{label: (summary, max of the smoothed q/P, its critical value, s)}: s the standard
     deviation of the smoothed curve over the critical window (the noise a maximum is judged by)."""
     from quasistatic.md.triaxial import loading_rows, triaxial_summary
 
     out = {}
-    for k, record in _validation_records().items():
+    for k, record in records.items():
         long = loading_rows(record)["eps_a"][-1] >= LONG
         sm = triaxial_summary(record, critical_from=CRITICAL_FROM if long else None)
         cs = sm["critical"]
@@ -395,8 +400,8 @@ def _validation_summaries():
 
 
 @pytest.fixture(scope="module")
-def validation():
-    return _validation_summaries()
+def validation(validation_records):
+    return _validation_summaries(validation_records)
 
 
 @pytest.mark.slow
@@ -425,11 +430,11 @@ def test_validation_dense_peaks_and_all_reach_the_same_critical_state(validation
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="not reproduced (docs/triaxial.md, 'Large strains and looser samples'): "
-                   "the D samples (start 0.598-0.599) and looser ones started at 0.591 rise to a maximum 10-13 % "
-                   "(3.0-4.8 s) above their critical state at eps_a = 0.1-0.2, whatever the damping (0.05, 0.98), "
-                   "the rate (1e-3 to 1e-4), the F_T rescaling or the cell (N = 16 000), and in LAMMPS too; only "
-                   "the loosest (0.582) does not; the review's D samples rise to the plateau without one")
+@pytest.mark.xfail(strict=True, reason="not reproduced (docs/triaxial.md, 'Why the D samples show a maximum'): "
+                   "the D samples contract past Phi_c and dilate back, and their q/P then exceeds M by the k d "
+                   "that the stress-dilatancy relation of the A samples predicts (tested above), whatever the "
+                   "damping, the rate, the F_T rescaling or the cell, and in LAMMPS too; only the loosest "
+                   "sample (0.582), which does not dilate, rises without a maximum")
 def test_validation_loose_samples_do_not_peak(validation):
     """The review's D samples rise gradually to the critical state: the maximum of the
     smoothed q/P within 3 s of the critical value (the largest of ~15 independent windows
@@ -438,3 +443,34 @@ def test_validation_loose_samples_do_not_peak(validation):
     assert loose
     for k, (sm, qmax, qc, s) in loose.items():
         assert qmax <= qc + 3 * s, (k, qmax, qc, s)
+
+
+@pytest.mark.slow
+def test_validation_the_loose_maximum_is_the_stress_dilatancy_excess(validation_records):
+    """Why the D samples show a maximum (docs/triaxial.md): q/P = M + k d (d = −dε_v/dε_a),
+    fitted on the dense A records alone, predicts the mean q/P of every D and L record over
+    ε_a 0.08–0.22 (where the D maxima are) from its volume change there alone.
+
+    Tolerance: 3 √(s.e.² + σ_c²), s.e. the window mean's standard error (from the correlation
+    length of its fluctuations) and σ_c the sample-to-sample standard deviation of the
+    critical q/P (a sample's own M, which a fit on other samples cannot know).  The D samples
+    dilate there, and their excess over M is more than 3 of its standard errors: a real
+    maximum, of the size their dilatancy demands."""
+    from quasistatic.md.dilatancy import fit_stress_dilatancy, window_prediction
+    from quasistatic.md.triaxial import loading_rows
+
+    curves = {k: loading_rows(r) for k, r in validation_records.items()}
+    dense = {k: c for k, c in curves.items() if k.startswith("A")}
+    loose = {k: c for k, c in curves.items() if k[0] in "DL"}
+    assert dense and loose, sorted(curves)
+    rel = fit_stress_dilatancy(dense, width=0.04, eps_min=0.03)
+    crit = [window_prediction(c, CRITICAL_FROM, c["eps_a"][-1], rel)["observed"]
+            for c in curves.values() if c["eps_a"][-1] >= LONG]
+    assert len(crit) >= 3, "the test needs records beyond eps_a = 0.4 for the critical spread"
+    sigma_c = float(np.std(crit, ddof=1))
+    for k, c in loose.items():
+        w = window_prediction(c, 0.08, 0.22, rel, what=k)
+        assert abs(w["residual"]) <= 3 * np.hypot(w["sem"], sigma_c), (k, w, sigma_c)
+        if k.startswith("D"):
+            assert w["dilatancy"] > 0 and w["excess"] > 3 * w["sem"], (k, w)
+
