@@ -31,11 +31,17 @@ def _figure(width: float = 6.0, height: float = 4.5):
     return fig
 
 
+def check_picture_path(path, what: str = "picture") -> str:
+    """The picture format of ``path`` from its suffix; InputError naming ``what`` if unknown."""
+    fmt = _FORMATS.get(Path(path).suffix.lower())
+    if fmt is None:
+        raise InputError(f"{what} {path}: unknown picture format {Path(path).suffix!r}; use .png, .svg or .pdf")
+    return fmt
+
+
 def _save(fig, path) -> Path:
     path = Path(path)
-    fmt = _FORMATS.get(path.suffix.lower())
-    if fmt is None:
-        raise InputError(f"{path}: unknown picture format {path.suffix!r}; use .png, .svg or .pdf")
+    fmt = check_picture_path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=fmt)
     return path

@@ -2,8 +2,8 @@
 
 * docs/cli.md and docs/api.md are what docs/build_reference.py generates from the code as
   it is now (regenerated in memory and compared);
-* every ``quasistatic ...`` command line quoted in a code block of docs/quickstart.md and
-  docs/howto.md parses with the parser of the commands registered now.
+* every ``quasistatic ...`` command line quoted in a shell code block of the guides
+  (QUOTING_PAGES) parses with the parser of the commands registered now.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ import pytest
 from quasistatic.cli import build_parser
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
-QUOTING_PAGES = ("quickstart.md", "howto.md")
+QUOTING_PAGES = ("quickstart.md", "howto.md", "loaders.md", "md.md", "network.md", "report.md", "stability.md",
+                 "texture.md", "triaxial.md")
 REGENERATE = "regenerate with `.venv/bin/python docs/build_reference.py`"
 
 

@@ -300,7 +300,7 @@ def sample_file(tmp_path_factory, sample):
 def test_cli_triaxial(tmp_path, sample_file, capsys):
     out = tmp_path / "tri.h5"
     assert main(["triaxial", str(sample_file), "--pressure", "1e5", "--inertia-number", "1e-3", "--to", "0.004",
-                 "--save-at", "0.002", "--quiet", "-o", str(out)]) == 0
+                 "--save-at", "0.002", "--quiet", "--plot", str(tmp_path / "tri.png"), "-o", str(out)]) == 0
     states, labels = io.load_series(out)
     assert len(states) == 3 and labels[0] == "0"
     log = io.load_log(out)
@@ -310,6 +310,8 @@ def test_cli_triaxial(tmp_path, sample_file, capsys):
     assert not (tmp_path / "tri.h5.ckpt").exists()
     text = capsys.readouterr().out
     assert "q/P" in text and "C33 MPa" in text
+    for name in ("tri.png", "tri-texture.png", "tri-moduli.png"):
+        assert _is_png(tmp_path / name), name
 
 
 @pytest.mark.parametrize("args, message", [
@@ -320,6 +322,7 @@ def test_cli_triaxial(tmp_path, sample_file, capsys):
     (["--strain-rate", "1", "--inertia-number", "1e-3", "--to", "0.01"], "only one of"),
     (["--to", "0.01"], "give the axial rate"),
     (["--inertia-number", "1e-3", "--to", "0.01", "--save-at", "0.001,x"], "--save-at"),
+    (["--inertia-number", "1e-3", "--to", "0.01", "--plot", "curves.gif"], "--plot curves.gif: unknown picture format"),
 ])
 def test_cli_triaxial_bad_input(tmp_path, sample_file, capsys, args, message):
     f = str(tmp_path / "missing.h5") if message == "no such file" else str(sample_file)

@@ -16,7 +16,7 @@ from ..errors import QuasistaticError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = (
-    "demo", "lattice", "prepare", "compress", "triaxial", "check_tangent", "moduli", "stability", "network",
+    "demo", "lattice", "prepare", "compress", "triaxial", "triaxial_report", "check_tangent", "moduli", "stability", "network",
     "texture", "classify", "study", "report", "convert", "info",
 )
 

@@ -37,6 +37,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--zeta", type=float, default=0.98, help="normal damping during the test (default 0.98)")
     p.add_argument("--no-moduli", dest="moduli", action="store_false",
                    help="do not compute the tangent tensors of the saved states")
+    p.add_argument("--plot", metavar="OUT.png",
+                   help="draw the curves against eps_a (q/P, eps_v, Phi, z*, <n3^2>, <n3^4>); with saved states "
+                        "also OUT-texture.png (P(cos theta) along the path) and, with moduli, OUT-moduli.png")
     add_run_arguments(p)
     p.set_defaults(func=run)
 
@@ -64,6 +67,10 @@ def run(args) -> int:
     from ._common import table
 
     check_rate_options(args)
+    if args.plot:
+        from ..plots import check_picture_path
+
+        check_picture_path(args.plot, "--plot")  # before the test, not after it
     save_at = positive_list(args.save_at, "--save-at") if args.save_at else []
     pack = read_start(args.file, index=args.index)
     out = Path(args.output)
@@ -82,6 +89,9 @@ def run(args) -> int:
         results["moduli"] = path_moduli(res.states, res.strains)
     io.save(out, res.states[-1], series=res.states, labels=res.labels, log=res.record, results=results)
     ckpt.unlink(missing_ok=True)
+    if args.plot:
+        for path in _plots(Path(args.plot), res, results.get("moduli")):
+            print(f"drawn: {path}", file=sys.stderr)
     rows = []
     for k, st in enumerate(res.states):
         m = st.metadata
@@ -105,3 +115,20 @@ def run(args) -> int:
               f"dilatancy -deps_v/deps_a = {c['dilatancy']:+.3f}")
     print(f"{res.info['steps']} steps, {md_cpu:.1f} CPU s -> {out}")
     return 0
+
+
+def _plots(path: Path, res, moduli) -> list[Path]:
+    """The curves in ``path``; P(cos θ) of the saved states and their moduli next to it."""
+    from ..plots import plot_orientation_path, plot_path_moduli, plot_triaxial
+    from ..texture import texture
+
+    sm = res.summary.get("critical", {})
+    out = [plot_triaxial([(path.stem, res.record)], path, critical_q_p=sm.get("q_p"),
+                         critical_phi=sm.get("solid_fraction"))]
+    if len(res.states) > 1:
+        tex = path.with_name(f"{path.stem}-texture{path.suffix}")
+        out.append(plot_orientation_path([texture(s) for s in res.states],
+                                         [f"eps_a = {e:.3f}" for e in res.strains], tex))
+        if moduli is not None:
+            out.append(plot_path_moduli(moduli, path.with_name(f"{path.stem}-moduli{path.suffix}")))
+    return out

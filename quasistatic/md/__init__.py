@@ -6,9 +6,11 @@ Public API: :func:`prepare_state` (recipes A–D), :func:`compress_isotropic`,
 :class:`Engine` (the low-level state), :func:`random_gas`, :class:`Settings`,
 :class:`Criteria`; the triaxial test (docs/triaxial.md): :func:`triaxial_compression`,
 :func:`path_moduli`, :func:`tangent_check`, :func:`triaxial_summary`; stress–dilatancy of
-triaxial curves: :func:`fit_stress_dilatancy`, :func:`window_prediction`.
+triaxial curves: :func:`fit_stress_dilatancy`, :func:`window_prediction`; several recorded
+tests side by side: :func:`compare_triaxial`.
 """
 
+from .comparison import compare_triaxial
 from .dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, window_prediction
 from .engine import Check, Engine
 from .protocol import Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas
@@ -16,6 +18,6 @@ from .triaxial import (TangentCheck, TriaxialResult, path_moduli, tangent_check,
                        triaxial_summary)
 
 __all__ = ["Check", "Criteria", "Engine", "Progress", "Settings", "StressDilatancy", "TangentCheck",
-           "TriaxialResult", "compact", "compress_isotropic", "dilatancy_curve", "equilibrate",
+           "TriaxialResult", "compact", "compare_triaxial", "compress_isotropic", "dilatancy_curve", "equilibrate",
            "fit_stress_dilatancy", "path_moduli", "prepare_state", "random_gas", "tangent_check",
            "triaxial_compression", "triaxial_summary", "window_prediction"]
