@@ -19,8 +19,8 @@ import pytest
 from quasistatic.cli import build_parser
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
-QUOTING_PAGES = ("quickstart.md", "howto.md", "loaders.md", "md.md", "network.md", "report.md", "stability.md",
-                 "texture.md", "triaxial.md")
+#: guides whose shell blocks quote runnable command lines (usage synopses are ```text blocks)
+QUOTING_PAGES = ("quickstart.md", "howto.md", "loaders.md", "md.md", "report.md", "triaxial.md")
 REGENERATE = "regenerate with `.venv/bin/python docs/build_reference.py`"
 
 
