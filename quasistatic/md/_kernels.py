@@ -94,6 +94,16 @@ def wrap_fractional(s, shift):
                 s[i, a] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _wrap_cell(a, n):
+    """Cell index a ∈ [−1, n] folded into [0, n), with the image it crossed into (−1, 0, 1)."""
+    if a < 0:
+        return a + n, -1
+    if a >= n:
+        return a - n, 1
+    return a, 0
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def build_pairs(s, rad, H, skin, ncell, pi, pj, pk):
     """Half neighbour list: pairs (i < j, image k) with |H (s_j + k − s_i)| < R_i + R_j + skin.
@@ -148,32 +158,11 @@ def build_pairs(s, rad, H, skin, ncell, pi, pj, pk):
         head[cid] = i
     for i in range(n):
         for ox in range(-1, 2):
-            a = cx[i] + ox
-            kx = 0
-            if a < 0:
-                a += nx
-                kx = -1
-            elif a >= nx:
-                a -= nx
-                kx = 1
+            a, kx = _wrap_cell(cx[i] + ox, nx)
             for oy in range(-1, 2):
-                b = cy[i] + oy
-                ky = 0
-                if b < 0:
-                    b += ny
-                    ky = -1
-                elif b >= ny:
-                    b -= ny
-                    ky = 1
+                b, ky = _wrap_cell(cy[i] + oy, ny)
                 for oz in range(-1, 2):
-                    c = cz[i] + oz
-                    kz = 0
-                    if c < 0:
-                        c += nz
-                        kz = -1
-                    elif c >= nz:
-                        c -= nz
-                        kz = 1
+                    c, kz = _wrap_cell(cz[i] + oz, nz)
                     j = head[(a * ny + b) * nz + c]
                     while j >= 0:
                         if j > i:
