@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ._common import print_json
-from .info import EQUILIBRIUM_TOLERANCE, add_reader_options, format_summary, read_packing, summary
+from .info import add_reader_options, format_summary, read_packing, summary
 
 
 def add_parser(subparsers) -> None:
@@ -21,8 +21,6 @@ def add_parser(subparsers) -> None:
     p.add_argument("input", metavar="IN", help="input file")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output file (.h5, or .data .dump .xyz .csv .txt)")
     add_reader_options(p)
-    p.add_argument("--tolerance", type=float, default=EQUILIBRIUM_TOLERANCE,
-                   help=f"residual below which the packing is in equilibrium (default {EQUILIBRIUM_TOLERANCE:g})")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 

@@ -24,7 +24,7 @@ EQUILIBRIUM_TOLERANCE = 1e-4
 
 
 def add_reader_options(p) -> None:
-    """Options shared by ``info`` and ``convert``: how to read the input file."""
+    """Options shared by ``info`` and ``convert``: how to read the input file, and the equilibrium tolerance."""
     p.add_argument("--format", default=None, help="input format (default: detected); see docs/loaders.md")
     p.add_argument("--units", default=None, help="unit system of the file: si (default), cgs, micro, nano; or m, mm, cm, um")
     p.add_argument("--box", nargs="+", default=None, metavar="L",
@@ -43,6 +43,8 @@ def add_reader_options(p) -> None:
                    help="LAMMPS local dump: meaning of each column, e.g. id1,id2,fn,ftx,fty,ftz,dx,dy,dz (skip for unused)")
     p.add_argument("--force-on", type=int, choices=(1, 2), default=None,
                    help="LAMMPS local dump: the force columns act on atom 1 (due to 2, LAMMPS and LIGGGHTS; default) or on atom 2")
+    p.add_argument("--tolerance", type=float, default=EQUILIBRIUM_TOLERANCE,
+                   help=f"residual below which the packing is in equilibrium (default {EQUILIBRIUM_TOLERANCE:g})")
 
 
 def read_packing(args) -> Packing:
@@ -154,8 +156,6 @@ def add_parser(subparsers) -> None:
                               description=__doc__)
     p.add_argument("input", metavar="FILE", help="packing file (any format of docs/loaders.md, or quasistatic .h5)")
     add_reader_options(p)
-    p.add_argument("--tolerance", type=float, default=EQUILIBRIUM_TOLERANCE,
-                   help=f"residual below which the packing is in equilibrium (default {EQUILIBRIUM_TOLERANCE:g})")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
