@@ -20,7 +20,7 @@ from quasistatic.cli import build_parser
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 #: guides whose shell blocks quote runnable command lines (usage synopses are ```text blocks)
-QUOTING_PAGES = ("quickstart.md", "howto.md", "loaders.md", "md.md", "report.md", "triaxial.md")
+QUOTING_PAGES = ("../README.md", "quickstart.md", "howto.md", "loaders.md", "md.md", "report.md", "triaxial.md")
 REGENERATE = "regenerate with `.venv/bin/python docs/build_reference.py`"
 
 
