@@ -2,12 +2,12 @@
 
 Usage:
     python benchmarks/md_triaxial_stress_dilatancy.py A1=A1_long.h5 A2=A2_long.h5 D1=D1_long.h5 ... \\
-        [--lammps benchmarks/results/md_lammps_triaxial.json] [--window 0.08,0.22]
+        [--lammps benchmarks/results/md_lammps_triaxial.json] [--window 0.08,0.22] [--calibrate A1,A2]
 
 The relation q/P = M + k d (d = −dε_v/dε_a, quasistatic.md.dilatancy) is fitted on the
-dense samples only (labels starting with A), then used to *predict* every sample's mean
-q/P over the window (default ε_a 0.08–0.22, which holds the maxima of the D samples) from
-its volume change there alone, and over the critical window (ε_a ≥ --from).  Residuals are
+dense samples only (labels starting with A, or those of --calibrate), then used to
+*predict* every sample's mean q/P over the window (default ε_a 0.08–0.22, which holds the
+maxima of the D samples) from its volume change there alone, and over the critical window (ε_a ≥ --from).  Residuals are
 compared with the window mean's standard error and with the sample-to-sample spread of the
 critical q/P (what a fit on other samples cannot know).  With ``--lammps``, the same for the
 LAMMPS curves of benchmarks/md_lammps_triaxial.py (calibrated on its own A curves).
@@ -64,10 +64,12 @@ def _lammps(path: Path) -> dict:
     return out
 
 
-def analyse(curves: dict, window, start: float, code: str) -> dict:
-    dense = {k: c for k, c in curves.items() if k.startswith("A")}
+def analyse(curves: dict, window, start: float, code: str, calibrate=None) -> dict:
+    """The relation fitted on ``calibrate`` (labels; default: those starting with A) and its predictions."""
+    names = [k for k in curves if k.startswith("A")] if calibrate is None else [k for k in calibrate if k in curves]
+    dense = {k: curves[k] for k in names}
     if not dense:
-        raise InputError(f"{code}: no dense curve (label A…) to calibrate the relation on")
+        raise InputError(f"{code}: no curve to calibrate the relation on (labels A…, or --calibrate)")
     rel = fit_stress_dilatancy(dense, width=WIDTH, eps_min=EPS_MIN)
     each = {k: fit_stress_dilatancy([c], width=WIDTH, eps_min=EPS_MIN) for k, c in curves.items()}
     rows = []
@@ -79,7 +81,8 @@ def analyse(curves: dict, window, start: float, code: str) -> dict:
         rows.append(r)
     crit = [r["critical"]["observed"] for r in rows if "critical" in r]
     spread = float(np.std(crit, ddof=1)) if len(crit) > 1 else math.nan
-    return {"code": code, "relation": rel.__dict__, "rows": rows, "critical_spread": spread}
+    return {"code": code, "relation": rel.__dict__, "calibrated_on": sorted(dense), "rows": rows,
+            "critical_spread": spread}
 
 
 def review_excess(k: float) -> dict:
@@ -93,7 +96,7 @@ def report(results: list[dict], window, start: float) -> list[str]:
              f"{platform.platform()}, Python {platform.python_version()}, numpy {np.__version__}, "
              f"quasistatic {quasistatic.__version__}.", "",
              f"q/P = M + k d, d = −dε_v/dε_a: moving averages over {WIDTH:g} of ε_a, points ε_a ≥ {EPS_MIN:g}, "
-             "fitted on the dense (A) curves of each code only. Window columns: mean q/P observed (± standard error "
+             "fitted on dense (A) curves only (named below, per code). Window columns: mean q/P observed (± standard error "
              "from the correlation length) and predicted from the window's volume change, "
              f"M + k (ε_v(a) − ε_v(b))/(b − a); window [{window[0]:g}, {window[1]:g}] holds the D samples' maxima, "
              f"critical [{start:g}, end].  σ_c: sample-to-sample standard deviation of the critical q/P.", ""]
@@ -102,7 +105,7 @@ def report(results: list[dict], window, start: float) -> list[str]:
         spread = (f"σ_c = {res['critical_spread']:.3f}" if math.isfinite(res["critical_spread"])
                   else "no critical windows (the tests end before --from + 0.05): residual over the s.e. alone")
         lines += [f"## {res['code']}: M = {rel['m']:.3f}, k = {rel['k']:.3f} (r.m.s. {rel['rms']:.3f}, "
-                  f"{rel['points']} points); {spread}", "",
+                  f"{rel['points']} points; fitted on {', '.join(res['calibrated_on'])}); {spread}", "",
                   "| sample | own M | own k | own r.m.s. | d (window) | observed | predicted | residual | "
                   "residual / √(s.e.² + σ_c²) | excess over M | d (critical) | observed (c) | predicted (c) |",
                   "|" + "---|" * 13]
@@ -140,6 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("runs", nargs="+", help="LABEL=FILE, the output of quasistatic triaxial")
     ap.add_argument("--lammps", type=Path, help="benchmarks/results/md_lammps_triaxial.json")
     ap.add_argument("--window", default="0.08,0.22", help="ε_a window of the prediction, 'a,b'")
+    ap.add_argument("--calibrate", default=None, metavar="LABELS",
+                    help="comma-separated labels of our tests to fit the line on (default: those starting with A)")
     ap.add_argument("--from", dest="start", type=float, default=0.3, help="start of the critical window (ε_a)")
     args = ap.parse_args(argv)
     try:
@@ -149,7 +154,10 @@ def main(argv=None) -> int:
     except ValueError:
         ap.error(f"--window {args.window!r}: expected 'a,b' with 0 <= a < b")
     ours = _ours(args.runs)
-    results = [analyse(ours, window, args.start, "this engine")]
+    calibrate = args.calibrate.split(",") if args.calibrate else None
+    if calibrate and not set(calibrate) <= set(ours):
+        ap.error(f"--calibrate {args.calibrate!r}: not among the labels {sorted(ours)}")
+    results = [analyse(ours, window, args.start, "this engine", calibrate)]
     if args.lammps:
         results.append(analyse(_lammps(args.lammps), window, args.start, "LAMMPS"))
     lines = report(results, window, args.start)
