@@ -129,13 +129,14 @@ def report(results: list[dict], window, start: float) -> list[str]:
     return lines
 
 
-def _plot(curves: dict, rel: dict, path: Path) -> None:
+def _plot(curves: dict, rel: dict, calibrated_on, path: Path) -> None:
     from quasistatic.md.dilatancy import StressDilatancy
     from quasistatic.plots import plot_stress_dilatancy
 
-    along = [k for k in curves if k[0] in "AD"][:4]
+    along = [k for k in curves if k[0] == "A"][:1] + [k for k in curves if k[0] == "D"][:3]  # one A, the Ds
     plot_stress_dilatancy(list(curves.items()), StressDilatancy(**rel), path, along=along,
-                          title="Stress–dilatancy, N = 4000, P = 100 kPa, I = 1e-3 (line fitted on the A samples)")
+                          title=f"Stress–dilatancy, N = 4000, P = 100 kPa, I = 1e-3 (line fitted on "
+                                f"{', '.join(calibrated_on)})")
 
 
 def main(argv=None) -> int:
@@ -167,7 +168,7 @@ def main(argv=None) -> int:
     for name, text in ((f"{STEM}.md", "\n".join(lines) + "\n"), (f"{STEM}.json", io.strict_dumps(payload, indent=1))):
         with io.atomic_path(RESULTS / name) as tmp:
             tmp.write_text(text)
-    _plot(ours, results[0]["relation"], RESULTS / f"{STEM}.png")
+    _plot(ours, results[0]["relation"], results[0]["calibrated_on"], RESULTS / f"{STEM}.png")
     print("\n".join(lines))
     return 0
 
