@@ -55,8 +55,11 @@ def test_compare_recovers_peak_critical_state_groups_and_the_relation():
 
 
 def test_compare_skips_windows_outside_a_test_and_refuses_bad_records():
-    res = compare_triaxial(records(), window=(0.3, 0.5))
+    res = compare_triaxial(records(), window=(0.3, 0.5), critical_from=0.45)
     assert "skipped" in res["stress_dilatancy"]["windows"]["D2"]
+    assert "critical" not in res["samples"]["D2"]  # it ends at 0.4: no critical window, the group from D1 alone
+    d1 = res["samples"]["D1"]["critical"]["q_p"]
+    assert res["groups"]["D"]["q_p"][0] == d1 and np.isnan(res["groups"]["D"]["q_p"][1])
     assert res["stress_dilatancy"]["calibrated_on"] == ["A1", "A2", "D1", "D2"]
     with pytest.raises(InputError, match="no record label starts with it"):
         compare_triaxial(records(), calibrate="Z")

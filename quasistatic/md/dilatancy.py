@@ -121,7 +121,9 @@ def window_prediction(curve: dict, start: float, end: float, relation: StressDil
     """Mean q/P over ε_a ∈ [start, end] against the stress–dilatancy prediction.
 
     observed: the trapezoid mean of the raw q/P; sem: its standard error from the
-    correlation length of the fluctuations (:func:`correlated_sem`); dilatancy: the mean
+    correlation length of the fluctuations (:func:`correlated_sem`; it takes the window as
+    stationary, so over a stretch where q/P trends it measures the trend too and is an
+    upper bound); dilatancy: the mean
     rate (ε_v(start) − ε_v(end))/(end − start), ε_v interpolated (its noise is far below
     q/P's); predicted: relation.m + relation.k × dilatancy; excess: observed − relation.m.
     """
