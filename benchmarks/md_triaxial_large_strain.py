@@ -31,7 +31,7 @@ import numpy as np
 import quasistatic
 from quasistatic import io
 from quasistatic.errors import InputError
-from quasistatic.md.triaxial import moving_average, friction_angle, loading_rows, triaxial_summary
+from quasistatic.md.triaxial import friction_angle, loading_rows, triaxial_summary
 
 RESULTS = Path(os.environ.get("QS_RESULTS", Path(__file__).parent / "results"))
 STEM = "md_triaxial_large_strain"
@@ -108,11 +108,8 @@ def _plot(rows: list[dict], start: float, path: Path) -> None:
 
     qc = float(np.mean([r["critical"]["q_p"] for r in rows]))
     fc = float(np.mean([r["critical"]["solid_fraction"] for r in rows]))
-    curves = []
-    for r in rows:  # q/P smoothed as in the table (the raw chunk means hide the maximum in noise)
-        lr = loading_rows(r["record"])
-        curves.append((r["label"], {**lr, "q_p": moving_average(lr["q_p"], lr["eps_a"], SMOOTH)}))
-    plot_triaxial(curves, path, critical_q_p=qc, critical_phi=fc,
+    # q/P smoothed as in the table (the raw chunk means hide the maximum in noise)
+    plot_triaxial([(r["label"], r["record"]) for r in rows], path, critical_q_p=qc, critical_phi=fc, smooth=SMOOTH,
                   title=f"Triaxial tests to large strain, P = 100 kPa, I = 1e-3 (q/P smoothed over {SMOOTH:g} of "
                         f"ε_a; dashed: mean critical state over ε_a ≥ {start:g})")
 

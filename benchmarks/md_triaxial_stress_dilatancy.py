@@ -134,7 +134,7 @@ def _plot(curves: dict, rel: dict, calibrated_on, path: Path) -> None:
     from quasistatic.plots import plot_stress_dilatancy
 
     along = [k for k in curves if k[0] == "A"][:1] + [k for k in curves if k[0] == "D"][:3]  # one A, the Ds
-    plot_stress_dilatancy(list(curves.items()), StressDilatancy(**rel), path, along=along,
+    plot_stress_dilatancy(list(curves.items()), StressDilatancy.from_dict(rel), path, along=along,
                           title=f"Stress–dilatancy, N = 4000, P = 100 kPa, I = 1e-3 (line fitted on "
                                 f"{', '.join(calibrated_on)})")
 

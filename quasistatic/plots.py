@@ -222,14 +222,15 @@ def _loading(record) -> dict:
 
 
 def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_phi: float | None = None,
-                  title: str | None = None) -> Path:
+                  smooth: float | None = None, title: str | None = None) -> Path:
     """The triaxial test against ε_a: q/P, ε_v, Φ, z*, ⟨n3²⟩, ⟨n3⁴⟩ (review Figs 6b, 12b).
 
     ``curves``: list of (label, record) with record a triaxial record (dict of 1-D arrays
     with eps_a, q_p, eps_v, phi, zstar, n3_2, n3_4; only the loading rows are drawn).
     Curves whose label starts with the same letter share a colour family.  ``critical_q_p``,
     ``critical_phi``: reference critical-state values drawn as dashed lines; the isotropic
-    values 1/3 and 1/5 of the moments are dotted.
+    values 1/3 and 1/5 of the moments are dotted.  ``smooth``: draw q/P as its moving average
+    over this width of ε_a (the raw chunk means of a long test hide a maximum in noise).
     """
     curves = list(curves)
     if not curves:
@@ -243,6 +244,11 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_p
         r = _loading(rec)
         if "eps_a" not in r or r["eps_a"].size == 0:
             raise InputError(f"plot_triaxial: curve {label!r} has no loading rows (eps_a)")
+        if smooth is not None:  # the averages need the record's own loading rows (a hold's repeated row dropped)
+            from .md.triaxial import loading_rows, moving_average
+
+            r = loading_rows(rec) if "kind" in rec else r
+            r["q_p"] = moving_average(r["q_p"], r["eps_a"], smooth)
         for ax, (key, _) in zip(axes.flat, panels):
             ax.plot(r["eps_a"], r[key], color=col, lw=0.9, label=label)
     for ax, (key, name) in zip(axes.flat, panels):

@@ -342,6 +342,9 @@ def test_pictures(tmp_path, test_run):
 
     assert _is_png(plot_triaxial([("D1", test_run.record), ("D2", test_run.record)], tmp_path / "t.png",
                                  critical_q_p=1.04, critical_phi=0.596))
+    q_before = test_run.record["q_p"].copy()
+    assert _is_png(plot_triaxial([("D1", test_run.record)], tmp_path / "s.png", smooth=0.01))
+    assert np.array_equal(test_run.record["q_p"], q_before)  # smoothing draws a copy, the record stays
     tex = [texture(s) for s in test_run.states]
     assert _is_png(plot_orientation_path(tex, [f"eps_a = {e:.3f}" for e in test_run.strains], tmp_path / "o.png"))
     assert _is_png(plot_path_moduli(path_moduli(test_run.states), tmp_path / "m.png"))

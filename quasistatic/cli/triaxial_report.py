@@ -67,9 +67,8 @@ def _pm(v, fmt: str) -> str:
 def run(args) -> int:
     from .. import io
     from ..md.comparison import compare_triaxial
-    from ._common import print_json, table
-
     from ..plots import check_picture_path
+    from ._common import print_json, table
 
     for option, value in (("--plot", args.plot), ("--dilatancy-plot", args.dilatancy_plot)):
         if value:
@@ -122,20 +121,18 @@ def run(args) -> int:
 
 def _plots(args, records: dict, res: dict) -> None:
     from ..md.dilatancy import StressDilatancy
-    from ..md.triaxial import loading_rows, moving_average
+    from ..md.triaxial import loading_rows
     from ..plots import plot_stress_dilatancy, plot_triaxial
 
-    curves = {k: loading_rows(r) for k, r in records.items()}
     if args.plot:
         crit = [s["critical"] for s in res["samples"].values() if "critical" in s]
-        smoothed = [(k, {**c, "q_p": moving_average(c["q_p"], c["eps_a"], 0.01)}) for k, c in curves.items()]
-        plot_triaxial(smoothed, args.plot,
+        plot_triaxial(list(records.items()), args.plot, smooth=0.01,
                       critical_q_p=sum(c["q_p"] for c in crit) / len(crit) if crit else None,
                       critical_phi=sum(c["solid_fraction"] for c in crit) / len(crit) if crit else None,
                       title="Triaxial tests (q/P smoothed over 0.01 of eps_a; dashed: mean critical state)")
         print(f"curves drawn in {args.plot}", file=sys.stderr)
     if args.dilatancy_plot:
         sd = res["stress_dilatancy"]
-        rel = StressDilatancy(sd["m"], sd["k"], sd["rms"], sd["points"], sd["width"], sd["eps_min"])
-        plot_stress_dilatancy(list(curves.items()), rel, args.dilatancy_plot)
+        curves = [(k, loading_rows(r)) for k, r in records.items()]
+        plot_stress_dilatancy(curves, StressDilatancy.from_dict(sd), args.dilatancy_plot)
         print(f"stress-dilatancy drawn in {args.dilatancy_plot}", file=sys.stderr)

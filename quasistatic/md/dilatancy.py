@@ -45,6 +45,11 @@ class StressDilatancy:
     width: float
     eps_min: float
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "StressDilatancy":
+        """The relation from a dict holding its fields (extra keys ignored), e.g. a JSON record."""
+        return cls(**{f: d[f] for f in cls.__dataclass_fields__})
+
     def predict(self, d):
         """q/P at dilatancy rate d (scalar or array)."""
         return self.m + self.k * np.asarray(d, float)
