@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .backbone import backbone_contacts, rattlers as find_rattlers
 from .contacts import Contacts, find_contacts
 from .equilibrium import contact_stress
 from .errors import InputError
@@ -198,15 +199,29 @@ def assemble(
     prestress: bool = True,
     sliding: str = "elastic",
     rotations: bool | None = None,
+    rattlers: np.ndarray | None = None,
 ) -> StiffnessSystem:
     """Stiffness matrix, strain coupling and affine moduli of ``packing``.
 
     ``law`` overrides the packing's contact law; ``rotations`` defaults to False for
     frictionless laws (the rotations then carry no stiffness) and True otherwise.
+    Contacts that touch a rattler are left out: a rattler is free, it follows its neighbours
+    at no cost, so its contacts carry no stiffness (docs/theory.md, "Rattlers").
+    ``rattlers`` (N,) bool: the grains whose contacts are left out (default:
+    :func:`quasistatic.backbone.rattlers` of ``contacts``); ``np.zeros(N, bool)`` assembles
+    every contact given (e.g. to check single contacts' Jacobians by finite differences).
     """
     law = packing.material.law if law is None else law
     contacts = find_contacts(packing, law) if contacts is None else contacts
     frictionless = is_frictionless(law)
+    if rattlers is None:
+        rattlers = find_rattlers(contacts, packing.n, frictionless)
+    rattlers = np.asarray(rattlers, dtype=bool)
+    if rattlers.shape != (packing.n,):
+        raise InputError(f"rattlers: expected a boolean mask of shape ({packing.n},), got {rattlers.shape}")
+    back = backbone_contacts(contacts, rattlers)
+    if not back.all():
+        contacts = contacts.subset(back)
     if rotations is None:
         rotations = not frictionless
     if frictionless and np.any(contacts.tangential_force):

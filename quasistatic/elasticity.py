@@ -15,14 +15,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .assembly import assemble, contact_stiffnesses
-from .backbone import coordination_backbone
-from .contacts import Contacts, find_contacts
+from .assembly import contact_stiffnesses
+from .contacts import Contacts
+from .equilibrium import contact_stress
 from .errors import InputError
-from .laws import Law, is_frictionless
+from .laws import Law
 from .linalg import backend_versions
-from .packing import Packing
-from .reduction import reduce_dofs, reduced_solver
+from .static import as_static_system
 
 
 # -- tensor utilities ----------------------------------------------------------------
@@ -138,6 +137,7 @@ class ElasticResult:
     prestress_ratio: float
     asymmetry: float
     solver: dict = field(default_factory=dict)
+    n_backbone_contacts: int = -1  # contacts joining two non-rattlers: the ones in the stiffness matrix
 
     @property
     def bulk_hill(self) -> float:
@@ -178,12 +178,12 @@ class ElasticResult:
 
 
 def elastic_tensor(
-    packing: Packing,
+    packing,
     *,
     law: Law | None = None,
     contacts: Contacts | None = None,
-    prestress: bool = True,
-    sliding: str = "elastic",
+    prestress: bool | None = None,
+    sliding: str | None = None,
     method: str = "auto",
     ordering: str = "default",
     tolerance: float | None = None,
@@ -193,6 +193,8 @@ def elastic_tensor(
 
     Parameters
     ----------
+    packing : a Packing, or a :class:`quasistatic.static.StaticSystem` built from one (then
+        ``law``, ``contacts``, ``prestress`` and ``sliding`` are those it was built with).
     law : overrides the packing's contact law (e.g. a frictionless one).
     prestress : include the geometric terms of the carried forces (default) or not.
     sliding : "elastic" (contacts at the Coulomb limit keep K_T, default) or "free" (K_T = 0 there).
@@ -200,26 +202,22 @@ def elastic_tensor(
     tolerance : relative residual of the iterative solves (default quasistatic.reduction.ITERATIVE_TOLERANCE).
     solver : a callable (system, reduction, packing=...) -> ReducedSolver used instead of
         quasistatic.reduction.reduced_solver, e.g. a quasistatic.pathsolve.PathSolver.
+
+    Only backbone contacts enter the stiffness (rattlers are free: quasistatic.static).
     """
-    timings = {}
-    t0 = time.perf_counter()
-    law = packing.material.law if law is None else law
-    contacts = find_contacts(packing, law) if contacts is None else contacts
-    timings["contacts"] = time.perf_counter() - t0
+    st = as_static_system(packing, law=law, contacts=contacts, prestress=prestress, sliding=sliding)
+    packing, contacts = st.packing, st.contacts
     if len(contacts) == 0:
         raise InputError("packing has no contacts: nothing carries stress (is it compressed? check the radii)")
-    frictionless = is_frictionless(law)
+    system = st.stiffness
     t0 = time.perf_counter()
-    system = assemble(packing, contacts, law=law, prestress=prestress, sliding=sliding)
-    timings["assembly"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    red = reduce_dofs(packing, contacts, system, frictionless)
+    red = st.reduction
     if solver is None:
-        opts = {} if tolerance is None else {"tolerance": tolerance}
-        solver = reduced_solver(system, red, method=method, ordering=ordering, packing=packing, **opts)
+        solver = st.solver(method=method, ordering=ordering, tolerance=tolerance)
     else:
         solver = solver(system, red, packing=packing)
-    timings["factorization"] = time.perf_counter() - t0
+    timings = {"contacts": st.timings_s["contacts"], "assembly": st.timings_s["assembly"],
+               "factorization": time.perf_counter() - t0}
     t0 = time.perf_counter()
     x = solver.solve(system.xi, system.xi_scale)  # (ndof, 6)
     c_na = system.stress_coupling @ x / system.volume
@@ -231,25 +229,28 @@ def elastic_tensor(
     ba, ga = isotropic_projection(c_aff)
     rho = packing.density
     vp, vs = wave_speeds(b, g, rho)
-    ratt = red.rattlers
-    kn, _ = contact_stiffnesses(packing, contacts, law)
-    ratio = float(np.mean(contacts.normal_force / contacts.length) / np.mean(kn)) if prestress else 0.0
+    back = st.backbone_contacts
+    if st.prestress:
+        kn, _ = contact_stiffnesses(packing, back, st.law)
+        ratio = float(np.mean(back.normal_force / back.length) / np.mean(kn))
+    else:
+        ratio = 0.0
     info = {
         "method": solver.factor.method, "ordering": solver.factor.ordering, "nnz_factor": solver.factor.nnz_factor,
         "n_dof": int(system.ndof), "n_reduced": int(red.size), "refinement_iterations": int(solver.iterations), "mechanism_shift": solver.shift, "relative_residual": solver.residual,
         "pinned_grain": red.pinned, "two_contact_spins_removed": int(red.spin_modes.size),
-        "rotations": system.dofs_per_particle == 6, "sliding": sliding, "timings_s": timings,
+        "rotations": system.dofs_per_particle == 6, "sliding": st.sliding, "timings_s": timings,
         **backend_versions(),
     }
     return ElasticResult(
         voigt=c, affine=c_aff, nonaffine=c_na, bulk_modulus=b, shear_modulus=g, bulk_reuss=br, shear_reuss=gr,
         bulk_affine=ba, shear_affine=ga, wave_speed_p=vp, wave_speed_s=vs, density=rho,
-        packing_fraction=packing.packing_fraction, pressure=float(np.trace(system.stress) / 3.0),
+        packing_fraction=packing.packing_fraction, pressure=float(np.trace(contact_stress(contacts, system.volume)) / 3.0),
         coordination=2.0 * len(contacts) / packing.n,
-        coordination_backbone=coordination_backbone(contacts, ratt), rattler_fraction=float(ratt.mean()),
+        coordination_backbone=st.coordination_backbone, rattler_fraction=st.rattler_fraction,
         n_particles=packing.n, n_contacts=len(contacts), n_sliding=int(contacts.sliding.sum()),
-        prestress=prestress, prestress_ratio=ratio, asymmetry=system.asymmetry() if prestress else 0.0,
-        solver=info,
+        prestress=st.prestress, prestress_ratio=ratio, asymmetry=system.asymmetry() if st.prestress else 0.0,
+        solver=info, n_backbone_contacts=len(back),
     )
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from .backbone import rattlers
 from .contacts import Contacts, find_contacts
+from .errors import InputError
 from .laws import is_frictionless
 from .packing import Packing
 
@@ -66,11 +67,19 @@ class EquilibriumReport:
         )
 
 
-def equilibrium_report(packing: Packing, contacts: Contacts | None = None) -> EquilibriumReport:
-    """Residual forces and torques of ``packing`` relative to the mean normal force."""
-    contacts = find_contacts(packing) if contacts is None else contacts
-    fr = is_frictionless(packing.material.law)
-    ratt = rattlers(contacts, packing.n, fr)
+def equilibrium_report(packing, contacts: Contacts | None = None) -> EquilibriumReport:
+    """Residual forces and torques of ``packing`` (a Packing or a StaticSystem) relative to the mean normal force.
+
+    Rattlers (which carry no force in equilibrium) are left out of the maxima."""
+    from .static import StaticSystem
+
+    if isinstance(packing, StaticSystem):
+        if contacts is not None and contacts is not packing.contacts:
+            raise InputError("contacts: a StaticSystem has its own contacts")
+        packing, contacts, ratt = packing.packing, packing.contacts, packing.rattlers
+    else:
+        contacts = find_contacts(packing) if contacts is None else contacts
+        ratt = rattlers(contacts, packing.n, is_frictionless(packing.material.law))
     force, torque = grain_forces(contacts, packing.radii)
     fmean = float(contacts.normal_force.mean()) if len(contacts) else 0.0
     dmean = 2.0 * float(packing.radii.mean())

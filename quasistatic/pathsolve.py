@@ -45,8 +45,8 @@ import scipy.sparse as sp
 
 from .errors import IndefiniteStiffnessError, InputError, SingularStiffnessError, StiffnessError
 from .linalg import Factor, Symbolic, amg_available, cholmod_available, factorize, multigrid, pcg, rebuild
-from .reduction import (ITERATIVE_TOLERANCE, MECHANISM_SHIFT, ReducedSolver, Reduction, iterative_solver,
-                        near_null_space)
+from .reduction import (ITERATIVE_TOLERANCE, MECHANISM_SHIFT, ReducedSolver, Reduction, is_symmetric,
+                        iterative_solver, near_null_space)
 
 REUSE = ("hierarchy", "factor", "symbolic")
 #: Gap (fraction of R_i + R_j) within which grain pairs enter the analyzed pattern of
@@ -181,8 +181,7 @@ class PathSolver:
         t0 = time.process_time()
         q = reduction.Q
         kr = (q.T @ system.K @ q).tocsr()
-        asym = kr - kr.T
-        symmetric = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
+        symmetric = is_symmetric(kr)
         ks = kr if symmetric else (0.5 * (kr + kr.T)).tocsr()
         qs = slot_basis(reduction, packing.radii)
         p = reduction.dofs_per_particle

@@ -82,10 +82,13 @@ def _spin_axis_blocks(packing: Packing, contacts: Contacts, grains: np.ndarray, 
     return out
 
 
-def reduce_dofs(packing: Packing, contacts: Contacts, system: StiffnessSystem, frictionless: bool) -> Reduction:
-    """Build the reduction ``Q`` for ``system`` (see module docstring)."""
+def reduce_dofs(packing: Packing, contacts: Contacts, system: StiffnessSystem, frictionless: bool,
+                rattlers: np.ndarray | None = None) -> Reduction:
+    """Build the reduction ``Q`` for ``system`` (see module docstring).
+
+    ``rattlers`` (N,) bool: precomputed :func:`quasistatic.backbone.rattlers` of ``contacts``."""
     n, p = packing.n, system.dofs_per_particle
-    ratt = find_rattlers(contacts, n, frictionless)
+    ratt = find_rattlers(contacts, n, frictionless) if rattlers is None else np.asarray(rattlers, dtype=bool)
     back = backbone_contacts(contacts, ratt)
     counts = np.bincount(contacts.i[back], minlength=n) + np.bincount(contacts.j[back], minlength=n)
     active = np.nonzero(~ratt)[0]
@@ -225,6 +228,9 @@ JACOBI_ABOVE = 30_000
 #: 2e-5 in G, is ill-conditioned beyond any tolerance.)
 ITERATIVE_TOLERANCE = 1e-6
 
+#: Relative asymmetry below which a reduced matrix is symmetric (:func:`is_symmetric`).
+SYMMETRY_RTOL = 1e-14
+
 #: Methods of :func:`reduced_solver`: direct ("cholmod", "splu"), conjugate gradients with
 #: the best preconditioner available ("cg": AMG with pyamg, else block Jacobi) or a given one.
 METHODS = ("auto", "cholmod", "splu", "cg", "cg-amg", "cg-jacobi")
@@ -249,9 +255,19 @@ def near_null_space(reduction: Reduction) -> np.ndarray:
     return np.asarray(reduction.Q.T @ t)
 
 
+def is_symmetric(matrix: sp.spmatrix, rtol: float = SYMMETRY_RTOL) -> bool:
+    """True when max |A − Aᵀ| ≤ ``rtol`` · max |A|: the one symmetry rule of the reduced matrices.
+
+    Rounding of the assembled sums leaves |A − Aᵀ| ~ 1e-16 max |A| when no tangential force
+    is carried; tangential prestress makes it ~ |F_T| / (|l| K_N) ≳ 1e-9 at any pressure of interest."""
+    a = sp.csr_matrix(matrix)
+    asym = a - a.T
+    return asym.nnz == 0 or abs(asym).max() <= rtol * abs(a).max()
+
+
 def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str = "auto",
                    ordering: str = "default", packing: Packing | None = None,
-                   tolerance: float = ITERATIVE_TOLERANCE) -> ReducedSolver:
+                   tolerance: float = ITERATIVE_TOLERANCE, matrix: sp.spmatrix | None = None) -> ReducedSolver:
     """Factorize the reduced stiffness matrix; typed errors name the grain of a failed pivot.
 
     method: one of METHODS; "auto" factorizes up to :func:`iterative_above` reduced unknowns
@@ -265,13 +281,13 @@ def reduced_solver(system: StiffnessSystem, reduction: Reduction, *, method: str
     consistent right-hand side, and a right-hand side that is not consistent (a mechanism
     that does couple to strain) fails to converge and raises.  Translational floppy modes
     and negative directions are never shifted: they raise.
+    ``matrix``: K_r = Qᵀ K Q when the caller already has it (quasistatic.static.StaticSystem).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     q = reduction.Q
-    kr = (q.T @ system.K @ q).tocsr()
-    asym = kr - kr.T
-    symmetric = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
+    kr = (q.T @ system.K @ q).tocsr() if matrix is None else sp.csr_matrix(matrix)
+    symmetric = is_symmetric(kr)
     ks = kr if symmetric else 0.5 * (kr + kr.T)
     if method == "auto":
         method = "cg" if kr.shape[0] > iterative_above() else "auto"

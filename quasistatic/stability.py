@@ -34,15 +34,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .assembly import assemble
-from .backbone import backbone_contacts, coordination_backbone
 from .contacts import Contacts, find_contacts
 from .equilibrium import grain_forces
 from .errors import InputError, StiffnessError
-from .laws import Law, is_frictionless
+from .laws import Law
 from .linalg import factorize
 from .packing import Packing
-from .reduction import reduce_dofs
+from .static import as_static_system
 
 #: Eigenvalues with |λ| ≤ ZERO_TOL·λ_max count as zero.  Rounding of the eigenvalues of a
 #: symmetric matrix is ~ c·ε·‖K‖ with ε = 2.2e-16 and c ≲ √n (≤ 1e3 for 1e6 unknowns),
@@ -243,6 +241,9 @@ def _lowest_pairs(a: sp.csr_matrix, u: np.ndarray, n_active: int, k: int, sigma:
 
     n = a.shape[0]
     if n <= max(2 * k + 2, 60):
+        from .resources import require_memory  # matrix, metric, eigenvectors, LAPACK workspace
+
+        require_memory(5 * 8.0 * n * n, f"the dense eigensolution of a {n}-unknown matrix")
         w, v = sla.eigh(a.toarray(), _metric_dense(u, n_active))
         return w[:k], v[:, :k], "dense"
     f = factor if factor is not None else factorize(a - sigma * sp.identity(n, format="csr"))
@@ -333,12 +334,12 @@ def _near_contacts(packing: Packing, law: Law, n_contacts: int) -> int:
 
 # -- the analysis ----------------------------------------------------------------------------------
 def stability(
-    packing: Packing,
+    packing,
     *,
     law: Law | None = None,
     contacts: Contacts | None = None,
-    prestress: bool = True,
-    sliding: str = "elastic",
+    prestress: bool | None = None,
+    sliding: str | None = None,
     n_modes: int = 6,
     method: str = "auto",
     zero_tol: float = ZERO_TOL,
@@ -347,6 +348,8 @@ def stability(
 
     Parameters
     ----------
+    packing : a Packing, or a :class:`quasistatic.static.StaticSystem` (then ``law``,
+        ``contacts``, ``prestress``, ``sliding`` are those it was built with).
     law : overrides the packing's contact law (e.g. a frictionless one).
     contacts : precomputed contacts (default: :func:`find_contacts` with ``law``).
     prestress : include the geometric terms of the carried forces (default) or not.
@@ -364,22 +367,21 @@ def stability(
         raise InputError(f"method must be 'auto', 'both', 'inertia' or 'eigsh', got {method!r}")
     if not (isinstance(n_modes, (int, np.integer)) and n_modes >= 0):
         raise InputError(f"n_modes must be a non-negative integer, got {n_modes!r}")
-    law = packing.material.law if law is None else law
-    contacts = find_contacts(packing, law) if contacts is None else contacts
+    st = as_static_system(packing, law=law, contacts=contacts, prestress=prestress, sliding=sliding)
+    packing, contacts, law, prestress, sliding = st.packing, st.contacts, st.law, st.prestress, st.sliding
     if len(contacts) == 0:
         raise InputError("packing has no contacts: every grain is a rattler, there is no equilibrium to test")
-    frictionless = is_frictionless(law)
+    frictionless = st.frictionless
     n = packing.n
-    system = assemble(packing, contacts, law=law, prestress=prestress, sliding=sliding)
+    system = st.stiffness
     p = system.dofs_per_particle
-    red = reduce_dofs(packing, contacts, system, frictionless)
+    red = st.reduction
     q = red.Q
-    kr = (q.T @ system.K @ q).tocsr()
-    ks = (0.5 * (kr + kr.T)).tocsr()  # Hill's condition: the symmetric part
+    ks = st.symmetric_part  # Hill's condition: the symmetric part
     nred = ks.shape[0]
     notes = []
     asym = system.asymmetry() if prestress else 0.0
-    if asym > 1e-12:  # above rounding: tangential forces are carried
+    if not st.is_symmetric:  # above rounding: tangential forces are carried
         notes.append(f"K is not symmetric (tangential prestress, asymmetry {asym:.1e}): "
                      "the symmetric part is judged (Hill's condition)")
 
@@ -427,7 +429,7 @@ def stability(
             # K = K0 + G with K0 ⪰ 0 (no prestress): in scaled full coordinates λ_min ≥ −‖G‖_∞
             # (Gershgorin), and the spectrum on the complement of the trivial modes lies within
             # that of the full matrix (Cauchy interlacing)
-            k0 = assemble(packing, contacts, law=law, prestress=False, sliding=sliding).K
+            k0 = st.prestress_free.K
             dsc = np.ones((n, p))
             if p == 6:
                 dsc[:, 3:] = 1.0 / packing.radii[:, None]
@@ -545,7 +547,7 @@ def stability(
     reliable = bool(agree and (verdict == "marginal" or not nontrivial.size or abs(lam_min) > 100.0 * tau))
 
     # 5. counting: zero modes, hyperstaticity, isostaticity
-    back = backbone_contacts(contacts, red.rattlers)
+    back = st.backbone
     n_ratt = int(red.rattlers.sum())
     zero_modes = {
         "global_translations": 3,
@@ -557,12 +559,12 @@ def stability(
     }
     from .assembly import contact_stiffnesses
 
-    _, kt = contact_stiffnesses(packing, contacts, law, sliding)
-    unknowns_per_contact = np.where(kt[back] > 0, 3, 1) if p == 6 else np.ones(int(back.sum()), int)
+    _, kt = contact_stiffnesses(packing, st.backbone_contacts, law, sliding)
+    unknowns_per_contact = np.where(kt > 0, 3, 1) if p == 6 else np.ones(int(back.sum()), int)
     n_force = int(unknowns_per_contact.sum())
     n_eq = p * n_active
     if prestress:  # kinematic modes are those of the prestress-free matrix
-        k0 = assemble(packing, contacts, law=law, prestress=False, sliding=sliding).K
+        k0 = st.prestress_free.K
         k0r = (q.T @ k0 @ q).tocsr()
         k0r = (0.5 * (k0r + k0r.T)).tocsr()
         tau0 = zero_tol * _largest(k0r)
@@ -574,7 +576,7 @@ def stability(
         null0 = (inertia[1] if inertia is not None else n_rolling + n_floppy)
     n_kin = 3 + int(red.spin_modes.size) + int(null0)
     h = n_force - (n_eq - n_kin)
-    zstar = coordination_backbone(contacts, red.rattlers)
+    zstar = st.coordination_backbone
     iso = None
     if frictionless:
         nc = int(back.sum())
@@ -583,8 +585,9 @@ def stability(
     # 6. contacts that carry (almost) no force
     mean_h = float(np.mean(contacts.overlap))
     fmean = float(np.mean(np.abs(contacts.normal_force)))
-    zero_force = int(np.count_nonzero((contacts.overlap <= ZERO_FORCE_FRACTION * mean_h)
-                                      | (np.abs(contacts.normal_force) <= ZERO_FORCE_FRACTION * fmean)))
+    bc = st.backbone_contacts
+    zero_force = int(np.count_nonzero((bc.overlap <= ZERO_FORCE_FRACTION * mean_h)
+                                      | (np.abs(bc.normal_force) <= ZERO_FORCE_FRACTION * fmean)))
     near = _near_contacts(packing, law, len(contacts))
     if zero_force:
         notes.append(f"{zero_force} contact(s) carry almost no force (overlap or F_N below "
@@ -608,16 +611,13 @@ def stability(
     )
 
 
-def reduced_symmetric_matrix(packing: Packing, *, law: Law | None = None, contacts: Contacts | None = None,
-                             prestress: bool = True, sliding: str = "elastic"):
+def reduced_symmetric_matrix(packing, *, law: Law | None = None, contacts: Contacts | None = None,
+                             prestress: bool | None = None, sliding: str | None = None):
     """(K_s, Q): the reduced symmetric matrix ½(K_r + K_rᵀ) (nred, nred) CSR, N/m, and the
-    reduction Q (ndof, nred) that :func:`stability` judges — to check it independently."""
-    law = packing.material.law if law is None else law
-    contacts = find_contacts(packing, law) if contacts is None else contacts
-    system = assemble(packing, contacts, law=law, prestress=prestress, sliding=sliding)
-    red = reduce_dofs(packing, contacts, system, is_frictionless(law))
-    kr = (red.Q.T @ system.K @ red.Q).tocsr()
-    return (0.5 * (kr + kr.T)).tocsr(), red.Q
+    reduction Q (ndof, nred) that :func:`stability` judges — to check it independently.
+    ``packing``: a Packing or a StaticSystem."""
+    st = as_static_system(packing, law=law, contacts=contacts, prestress=prestress, sliding=sliding)
+    return st.symmetric_part, st.reduction.Q
 
 
 def save_modes(result: StabilityResult, packing: Packing, path) -> None:

@@ -222,6 +222,7 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
     from .elasticity import elastic_tensor
     from .equilibrium import equilibrium_report
     from .stability import stability
+    from .static import static_system
     from .texture import texture
 
     folder = Path(folder)
@@ -237,19 +238,21 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
         s = Sample(path, str(meta.get("state", path.stem)), meta.get("seed"), packs[0].n, metadata=meta,
                    library_version=version)
         _say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains", quiet)
-        results = []
+        results, systems = [], []
         for k, (pk, label) in enumerate(zip(packs, labels)):
-            tex = texture(pk)
-            eq = equilibrium_report(pk)
+            st = static_system(pk)  # contacts, rattlers and K once per packing, for every question below
+            systems.append(st)
+            tex = texture(st)
+            eq = equilibrium_report(st)
             try:
-                res = elastic_tensor(pk)
+                res = elastic_tensor(st)
                 row = {"pressure": res.pressure, "phi": res.packing_fraction, "zstar": res.coordination_backbone,
                        "x0": res.rattler_fraction, "bulk": res.bulk_modulus, "shear": res.shear_modulus,
                        "vp": res.wave_speed_p, "vs": res.wave_speed_s, "moduli_note": ""}
             except StiffnessError as exc:
                 # an unstable or floppy equilibrium has no tangent moduli: say so, go on
                 res = None
-                row = {"pressure": eq.pressure, "phi": pk.packing_fraction, "zstar": _backbone_z(pk),
+                row = {"pressure": eq.pressure, "phi": pk.packing_fraction, "zstar": st.coordination_backbone,
                        "x0": eq.rattler_fraction, "bulk": math.nan, "shear": math.nan, "vp": math.nan,
                        "vs": math.nan, "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
                 _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
@@ -261,7 +264,7 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
         if s.n > stability_max:
             s.stability = f"skipped ({s.n} grains > {stability_max}: the eigenvalue analysis is too costly)"
         else:
-            st = stability(packs[low])
+            st = stability(systems[low])
             s.stability = f"{st.verdict} (at {s.rows[low]['pressure_target']:g} Pa; lowest eigenvalue/stiffness {st.margin:.3g})"
         usable = [k for k, r in enumerate(results) if r is not None]
         if not usable:
@@ -283,16 +286,6 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
 def _first_sentence(exc: Exception) -> str:
     text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     return text.split(": ../")[0].split(" (code")[0]
-
-
-def _backbone_z(packing) -> float:
-    """z* of a packing whose stiffness matrix was not factorized (same definition as elastic_tensor)."""
-    from .backbone import coordination_backbone, rattlers
-    from .contacts import find_contacts
-    from .laws import is_frictionless
-
-    c = find_contacts(packing)
-    return coordination_backbone(c, rattlers(c, packing.n, is_frictionless(packing.material.law)))
 
 
 def fits(samples) -> dict:

@@ -28,14 +28,16 @@ def strain_tensor(voigt_strain) -> np.ndarray:
 
 
 def incremental_response(packing: Packing, contacts: Contacts, law: Law, u, theta, strain, *,
-                         prestress: bool = True, kt=None):
+                         prestress: bool = True, kt=None, release: bool = False, contact_forces: bool = False):
     """Forces (N, 3), torques (N, 3) and stress (3, 3) after an increment.
 
     ``u`` (N, 3) m, ``theta`` (N, 3) rad, ``strain`` (3, 3) symmetric, contraction positive
     (centres and cell map by I − ε).  F_N follows the law's change with overlap; F_T is
     transported (normal rotation and mean spin) and incremented by −K_T δ_T.  With
     ``prestress=False`` the carried forces are set to zero first, so only the stiffness
-    terms remain (to compare with ``assemble(prestress=False)``).
+    terms remain (to compare with ``assemble(prestress=False)``).  With ``release`` a contact
+    whose overlap is no longer positive carries no force (grains that leave each other).
+    ``contact_forces``: also return F_N (nc,), F_T (nc, 3) and the overlaps h (nc,) after the increment.
     """
     r = packing.radii
     i, j = contacts.i, contacts.j
@@ -48,7 +50,7 @@ def incremental_response(packing: Packing, contacts: Contacts, law: Law, u, thet
     d1 = np.linalg.norm(l1, axis=1)
     n1 = l1 / d1[:, None]
     h1 = r[i] + r[j] - d1
-    fn_law = law.normal_force(h1, rstar) - law.normal_force(h0, rstar)
+    fn_law = law.normal_force(np.maximum(h1, 0.0) if release else h1, rstar) - law.normal_force(h0, rstar)
     fn0 = contacts.normal_force if prestress else np.zeros(len(contacts))
     t0 = contacts.tangential_force if prestress else np.zeros((len(contacts), 3))
     fn1 = fn0 + fn_law
@@ -62,6 +64,9 @@ def incremental_response(packing: Packing, contacts: Contacts, law: Law, u, thet
     delta_t = delta - np.einsum("ca,ca->c", delta, n1)[:, None] * n1
     t1 = trot - kt[:, None] * delta_t
     f1 = fn1[:, None] * n1 + t1
+    if release:
+        f1[h1 <= 0] = 0.0
+        t1 = np.where((h1 <= 0)[:, None], 0.0, t1)
     li1, lj1 = r[i] - 0.5 * h1, r[j] - 0.5 * h1
     n = packing.n
     force = np.zeros((n, 3))
@@ -73,6 +78,8 @@ def incremental_response(packing: Packing, contacts: Contacts, law: Law, u, thet
     np.add.at(torque, j, -lj1[:, None] * nt)
     volume = packing.box.volume * np.linalg.det(grad)
     stress = f1.T @ l1 / volume
+    if contact_forces:
+        return force, torque, stress, np.where(f1.any(axis=1), fn1, 0.0), t1, h1
     return force, torque, stress
 
 
@@ -124,6 +131,82 @@ def finite_difference_system(packing: Packing, contacts: Contacts | None = None,
         xi[:, col] = (gp - gm) / (2 * strain_step)
         c_aff[:, col] = (sp_ - sm) / (2 * strain_step)
     return k, xi, d, c_aff
+
+
+class _Balancer:
+    """Force and torque balance of every grain (rattlers included) at a fixed cell strain.
+
+    Forces come directly from :func:`incremental_response` on the contacts of ``packing``
+    (released when they open); chord iterations use the pseudo-inverse of the full assembled
+    matrix (every contact, no DOF removed, unknowns y = (u, Rθ) so every entry is in N/m),
+    which sets the convergence rate, not the fixed point."""
+
+    def __init__(self, packing: Packing, tolerance: float, max_iterations: int):
+        from .assembly import assemble
+
+        self.packing, self.law = packing, packing.material.law
+        self.contacts = find_contacts(packing, self.law)
+        n, radii = packing.n, packing.radii
+        system = assemble(packing, self.contacts, law=self.law, rattlers=np.zeros(n, bool), rotations=True)
+        scale = np.ones((n, 6))
+        scale[:, 3:] = radii[:, None]
+        self.s = scale.ravel()
+        self.pinv = np.linalg.pinv((system.K.toarray() / self.s[None, :]) / self.s[:, None], rcond=1e-12)
+        self.fmax = tolerance * float(np.mean(np.abs(self.contacts.normal_force)))
+        self.tmax = self.fmax * 2.0 * float(radii.mean())
+        self.max_iterations = max_iterations
+
+    def __call__(self, strain: np.ndarray):
+        """(u (N, 3), θ (N, 3), stress (3, 3), F_N (nc,), F_T (nc, 3), h (nc,)) in balance at ``strain``."""
+        n = self.packing.n
+        y = np.zeros(6 * n)
+        for _ in range(self.max_iterations):
+            x = (y / self.s).reshape(n, 6)
+            f, t, stress, fn, ft, h = incremental_response(self.packing, self.contacts, self.law, x[:, :3], x[:, 3:],
+                                                           strain, release=True, contact_forces=True)
+            if np.abs(f).max() <= self.fmax and np.abs(t).max() <= self.tmax:
+                return x[:, :3], x[:, 3:], stress, fn, ft, h
+            y = y + self.pinv @ (np.hstack([f, t]).ravel() / self.s)
+        raise ConvergenceError(f"no force balance after {self.max_iterations} iterations "
+                               f"(max |F| = {np.abs(f).max():.2e} N, asked {self.fmax:.2e} N)")
+
+
+def balanced(packing: Packing, *, tolerance: float = 1e-12, max_iterations: int = 400) -> Packing:
+    """``packing`` brought to force and torque balance of every grain (max |ΣF| ≤ ``tolerance``
+    ⟨F_N⟩) at fixed cell, with the contact forces of the balanced state as its carried forces
+    (contacts that opened are dropped).  See :class:`_Balancer`."""
+    from dataclasses import replace
+
+    from .packing import ContactForces
+
+    bal = _Balancer(packing, tolerance, max_iterations)
+    u, _, _, fn, ft, h = bal(np.zeros((3, 3)))
+    c, keep = bal.contacts, h > 0
+    forces = ContactForces(c.i[keep], c.j[keep], c.image[keep], fn[keep], ft[keep])
+    return replace(packing, positions=packing.positions + u, contact_forces=forces)
+
+
+def relaxed_strain_probe(packing: Packing, strain_step: float = 1e-7, *, tolerance: float = 1e-12,
+                         max_iterations: int = 400) -> np.ndarray:
+    """C (6, 6) Pa from relaxed stress–strain probes, every grain free (rattlers included).
+
+    For each Voigt strain ±``strain_step`` the grains are brought to force and torque balance
+    (:class:`_Balancer`: forces computed directly from the incremental contact law, contacts
+    released when they open, so a rattler may leave its neighbour); C column k is the central
+    difference of the Cauchy stress.  The packing should be balanced to the same tolerance
+    (:func:`balanced`): its residual shifts the reference state.
+    """
+    bal = _Balancer(packing, tolerance, max_iterations)
+    out = np.zeros((6, 6))
+    for k in range(6):
+        sig = []
+        for sign in (1.0, -1.0):
+            e = np.zeros(6)
+            e[k] = sign * strain_step
+            stress = bal(strain_tensor(e))[2]
+            sig.append([0.5 * (stress[a, b] + stress[b, a]) for a, b in _VOIGT])
+        out[:, k] = (np.array(sig[0]) - np.array(sig[1])) / (2 * strain_step)
+    return out
 
 
 def relax_frictionless(packing: Packing, *, tolerance: float = 1e-12, max_iterations: int = 100,

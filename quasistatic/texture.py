@@ -251,6 +251,15 @@ def _ro(a) -> np.ndarray:
     return a
 
 
+#: most histogram bins of |cos θ|: finer bins resolve nothing (and 1e9 of them exhausted memory)
+MAX_BINS = 100_000
+
+
+def _check_bins(bins) -> None:
+    if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or not 1 <= bins <= MAX_BINS:
+        raise InputError(f"bins must be an integer in [1, {MAX_BINS}], got {bins!r}")
+
+
 def texture_from_normals(normals, coordination: float, *, axis=3, bins: int = 10, which: str = "given") -> Texture:
     """Texture of unit contact ``normals`` (n, 3), the histogram summing to ``coordination``.
 
@@ -259,8 +268,7 @@ def texture_from_normals(normals, coordination: float, *, axis=3, bins: int = 10
     """
     n = _check_normals(normals)
     frame = axis_frame(axis)
-    if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1:
-        raise InputError(f"bins must be a positive integer, got {bins!r}")
+    _check_bins(bins)
     z = float(coordination)
     if not (math.isfinite(z) and z >= 0):
         raise InputError(f"coordination must be finite and non-negative, got {coordination!r}")
@@ -295,10 +303,10 @@ def texture_from_normals(normals, coordination: float, *, axis=3, bins: int = 10
 
 
 def texture(
-    packing: Packing, contacts: Contacts | None = None, *, axis=3, bins: int = 10, which: str = "backbone",
+    packing, contacts: Contacts | None = None, *, axis=3, bins: int = 10, which: str = "backbone",
     frictionless: bool | None = None,
 ) -> Texture:
-    """Texture of ``packing`` along ``axis`` (1, 2, 3 or a 3-vector).
+    """Texture of ``packing`` (a Packing or a StaticSystem) along ``axis`` (1, 2, 3 or a 3-vector).
 
     ``which="backbone"`` (default): contacts between non-rattlers, histogram summing to z*;
     ``which="all"``: all contacts, summing to z = 2 nc / N.  Rattlers follow
@@ -307,7 +315,17 @@ def texture(
     """
     if which not in ("backbone", "all"):
         raise InputError(f"which must be 'backbone' or 'all', got {which!r}")
+    from .static import StaticSystem
+
     axis_frame(axis)  # validate before the (costlier) contact search
+    _check_bins(bins)
+    ratt = None
+    if isinstance(packing, StaticSystem):
+        if contacts is not None and contacts is not packing.contacts:
+            raise InputError("contacts: a StaticSystem has its own contacts")
+        if frictionless is None:
+            ratt = packing.rattlers
+        packing, contacts = packing.packing, packing.contacts
     contacts = find_contacts(packing) if contacts is None else contacts
     n = packing.n
     if not isinstance(contacts, Contacts):
@@ -318,8 +336,9 @@ def texture(
         sel = contacts
         z = 2.0 * len(contacts) / n
     else:
-        fr = is_frictionless(packing.material.law) if frictionless is None else bool(frictionless)
-        ratt = rattlers(contacts, n, fr)
+        if ratt is None:
+            fr = is_frictionless(packing.material.law) if frictionless is None else bool(frictionless)
+            ratt = rattlers(contacts, n, fr)
         sel = contacts.subset(backbone_contacts(contacts, ratt))
         n_act = int((~ratt).sum())
         z = 2.0 * len(sel) / n_act if n_act else 0.0

@@ -36,8 +36,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..static import static_system
+
     pk = packing_from_args(args)
-    eq = equilibrium_report(pk)
+    st = static_system(pk, prestress=args.prestress, sliding=args.sliding)  # contacts found once
+    eq = equilibrium_report(st)
     if eq.force_residual > REFUSE_RESIDUAL and not args.allow_unbalanced:
         raise EquilibriumError(
             f"{args.file}: far from equilibrium ({eq}); the static method needs an equilibrated packing. "
@@ -45,8 +48,7 @@ def run(args) -> int:
         )
     if not 0.0 < args.tolerance < 1.0:
         raise InputError(f"--tolerance must lie in (0, 1), got {args.tolerance:g}")
-    res = elastic_tensor(pk, prestress=args.prestress, sliding=args.sliding, method=args.solver,
-                         ordering=args.ordering, tolerance=args.tolerance)
+    res = elastic_tensor(st, method=args.solver, ordering=args.ordering, tolerance=args.tolerance)
     if args.json:
         d = res.to_dict()
         d["equilibrium"] = eq.to_dict()
@@ -64,6 +66,8 @@ def format_result(res, eq, name: str) -> str:
         f"  packing fraction   {res.packing_fraction:.5f}      pressure {res.pressure:.6g} Pa",
         f"  coordination z     {res.coordination:.4f}      z* (backbone) {res.coordination_backbone:.4f}"
         f"      rattlers {100 * res.rattler_fraction:.2f} %",
+        f"  stiffness from     {res.n_backbone_contacts} backbone contacts"
+        f" ({res.n_contacts - res.n_backbone_contacts} touch a rattler: free grains, no stiffness)",
         f"  equilibrium        {eq}",
         "",
         "  tangent elastic tensor C (MPa; order 11 22 33 23 13 12; engineering shear strains)",

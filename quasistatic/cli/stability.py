@@ -34,8 +34,14 @@ def run(args) -> int:
 
     if args.modes < 0:
         raise InputError(f"--modes must be non-negative, got {args.modes}")
+    from ..io import guard_output
+    from ..static import static_system
+
+    if args.save_modes:
+        guard_output(args.save_modes, inputs=[args.file], kind="npz", option="--save-modes")
     pk = packing_from_args(args)
-    res = stability(pk, prestress=args.prestress, sliding=args.sliding, n_modes=args.modes, method=args.method)
+    res = stability(static_system(pk, prestress=args.prestress, sliding=args.sliding), n_modes=args.modes,
+                    method=args.method)
     if args.save_modes:
         save_modes(res, pk, args.save_modes)
     if args.json:
