@@ -22,6 +22,7 @@ from quasistatic.errors import FileFormatError, InputError
 from quasistatic.packing import ContactForces, Packing
 
 from . import lammps_data, lammps_dump, lammps_local, plain, units, xyz, yade
+from ._common import LoaderWarning, decode_head, read_bytes
 from .units import UNIT_SYSTEMS, get_units
 
 
@@ -88,19 +89,10 @@ def detect(path) -> str:
         raise FileFormatError(f"{path}: no such file")
     if path.is_dir():
         raise FileFormatError(f"{path}: is a directory, not a file")
-    with open(path, "rb") as fh:
-        raw = fh.read(_HEAD_BYTES)
-    if raw[:2] == b"\x1f\x8b":
-        import gzip
-        import zlib
-        try:
-            with gzip.open(path, "rb") as fh:
-                raw = fh.read(_HEAD_BYTES)
-        except (OSError, EOFError, zlib.error) as exc:
-            raise FileFormatError(f"{path}: corrupt gzip data ({exc})") from None
+    raw = read_bytes(path, _HEAD_BYTES)
     if raw[:8] == b"\x89HDF\r\n\x1a\n":
         return "quasistatic"
-    head = raw.decode("utf-8", errors="replace")
+    head = decode_head(raw)
     for name in ("lammps_dump", "lammps_local", "yade_interactions", "yade", "xyz", "lammps_data", "plain"):
         if FORMATS[name].sniff(head):
             return name
@@ -203,5 +195,5 @@ def write(path, packing: Packing, format: str | None = None, **options) -> None:
     _call(fmt.write, f"format {fmt.name}", path, packing, **options)
 
 
-__all__ = ["FORMATS", "Format", "UNIT_SYSTEMS", "attach_forces", "detect", "get_units", "read", "read_forces", "units",
+__all__ = ["FORMATS", "Format", "LoaderWarning", "UNIT_SYSTEMS", "attach_forces", "detect", "get_units", "read", "read_forces", "units",
            "write"]

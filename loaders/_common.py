@@ -25,34 +25,78 @@ from quasistatic.packing import ContactForces, Material, Packing
 FAR = 1.0
 
 
+class LoaderWarning(UserWarning):
+    """A file that was read, but with something the user should know (e.g. a force file
+    that covers only part of the contacts)."""
+
+
+_BOMS = ((b"\xef\xbb\xbf", "utf-8"), (b"\xff\xfe", "utf-16-le"), (b"\xfe\xff", "utf-16-be"))
+
+
+def read_bytes(path, limit: int | None = None) -> bytes:
+    """The bytes of ``path``, gzip-compressed or not (at most ``limit`` of the content).
+
+    The one opener of every text reader (and of format detection): a missing file, a
+    directory or corrupt gzip data is a FileFormatError naming the file.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read() if limit is None else fh.read(limit)
+    except FileNotFoundError:
+        raise FileFormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FileFormatError(f"{path}: is a directory, not a file") from None
+    if data[:2] == b"\x1f\x8b":
+        try:
+            with gzip.open(path, "rb") as fh:
+                data = fh.read() if limit is None else fh.read(limit)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise FileFormatError(f"{path}: corrupt gzip data ({exc})") from None
+    return data
+
+
+def text_encoding(data: bytes) -> tuple[str, int]:
+    """(codec, length of the byte-order mark) of ``data``: a UTF-8 BOM (as Windows editors
+    write) or a UTF-16 one (PowerShell's ``>``) is honoured and dropped; else UTF-8."""
+    for bom, codec in _BOMS:
+        if data.startswith(bom):
+            return codec, len(bom)
+    return "utf-8", 0
+
+
+def decode_head(data: bytes) -> str:
+    """The first bytes of a file as text, for format sniffing (byte-order mark dropped)."""
+    codec, skip = text_encoding(data)
+    return data[skip:].decode(codec, errors="replace")
+
+
 class TextFile:
     """The lines of a (possibly gzip-compressed) text file, kept with their numbers.
 
     ``lines[k]`` is line ``k + 1`` of the file, without its end-of-line characters.
-    Binary content (NUL bytes, invalid UTF-8) raises FileFormatError naming the line.
+    A byte-order mark is dropped (UTF-8, or UTF-16 text).  Binary content (NUL bytes,
+    invalid UTF-8) raises FileFormatError naming the line.  ``final_newline`` says whether
+    the file ends with an end-of-line (see :meth:`require_final_newline`).
     """
 
     def __init__(self, path):
         self.path = Path(path)
+        data = read_bytes(self.path)
+        codec, skip = text_encoding(data)
+        data = data[skip:]
+        if codec == "utf-8":
+            nul = data.find(b"\x00")
+            if nul >= 0:
+                raise self.error(data.count(b"\n", 0, nul) + 1, "binary data (NUL byte): not a text file, or corrupt")
         try:
-            data = self.path.read_bytes()
-        except FileNotFoundError:
-            raise FileFormatError(f"{self.path}: no such file") from None
-        except IsADirectoryError:
-            raise FileFormatError(f"{self.path}: is a directory, not a file") from None
-        if data[:2] == b"\x1f\x8b":
-            try:
-                data = gzip.decompress(data)
-            except (OSError, EOFError, zlib.error) as exc:
-                raise FileFormatError(f"{self.path}: corrupt gzip data ({exc})") from None
-        nul = data.find(b"\x00")
-        if nul >= 0:
-            raise self.error(data.count(b"\n", 0, nul) + 1, "binary data (NUL byte): not a text file, or corrupt")
-        try:
-            text = data.decode("utf-8")
+            text = data.decode(codec)
         except UnicodeDecodeError as exc:
             line = data.count(b"\n", 0, exc.start) + 1
             raise self.error(line, f"binary data (byte 0x{data[exc.start]:02x}): not a text file, or corrupt") from None
+        if codec != "utf-8" and "\x00" in text:
+            raise self.error(text.count("\n", 0, text.index("\x00")) + 1, "binary data (NUL character): corrupt")
+        self.final_newline = text.endswith("\n") or not text
         lines = text.split("\n")
         if lines and lines[-1] == "":
             lines.pop()
@@ -72,16 +116,58 @@ class TextFile:
             raise self.error(len(self.lines) + 1, f"unexpected end of file: expected {what} (file truncated?)")
         return self.lines[index]
 
-    def number(self, index: int, what: str, kind=float, count: int | None = None):
-        """The number(s) on line ``index``: ``count`` of them (None: exactly one, returned bare)."""
+    def number(self, index: int, what: str, kind=float, count: int | None = None, exact: bool = False):
+        """The number(s) on line ``index``: ``count`` of them (None: one, returned bare);
+        with ``exact``, more tokens on the line are an error too (a field not read is a
+        field misread)."""
         toks = self.need(index, what).split()
         n = 1 if count is None else count
-        if len(toks) < n:
+        if len(toks) < n or (exact and len(toks) > n):
             raise self.error(index + 1, f"expected {n} number(s) for {what}, found {len(toks)}")
         vals = [self.parse(t, index, what, kind) for t in toks[:n]]
         return vals[0] if count is None else vals
 
+    def require_final_newline(self, program: str) -> None:
+        """Error if the file does not end with an end-of-line.
+
+        ``program`` (LAMMPS) ends every line it writes with one, so a file without it was cut
+        short, possibly in the middle of its last number, which would otherwise be read with
+        the digits it kept.
+        """
+        if not self.final_newline:
+            raise self.error(len(self.lines), f"the file does not end with an end-of-line, as every file {program} "
+                                              f"writes does: it was cut short, maybe in the middle of the number "
+                                              f"{(self.lines[-1].split() or [''])[-1][:40]!r} (file truncated?)")
+
+    def check_last_field(self, data_lines, sep: str | None = None, comment: str | None = None) -> None:
+        """Error if the file, without a final end-of-line, ends in a number shorter than
+        every number of its column in the rows above (a file cut in the middle of it).
+
+        For formats whose writers do not all end the file with an end-of-line: the widths
+        are compared (up to 200 rows above, at least 2); a column of variable width cannot
+        reveal a cut and passes.  ``data_lines``: 0-based indices of the numeric rows.
+        """
+        if self.final_newline or len(data_lines) < 3 or data_lines[-1] != len(self.lines) - 1:
+            return
+
+        def tokens(k):
+            ln = self.lines[k].split(comment, 1)[0] if comment else self.lines[k]
+            return [t.strip() for t in ln.split(sep)] if sep else ln.split()
+
+        last = tokens(data_lines[-1])
+        if not last:
+            return
+        col = len(last) - 1
+        above = [tokens(k) for k in data_lines[-201:-1]]
+        widths = [len(r[col]) for r in above if len(r) == len(last)]
+        if len(widths) >= 2 and len(last[col]) < min(widths):
+            raise self.error(len(self.lines), f"the file ends without an end-of-line in {last[col]!r}, shorter than "
+                                              f"every value of its column above ({min(widths)} characters or more): "
+                                              "cut short in the middle of a number? (if the file is whole, end it "
+                                              "with a newline)")
+
     def parse(self, token: str, index: int, what: str, kind=float):
+        token = str(token)  # numpy strings would print as np.str_('...')
         try:
             v = kind(token)
         except ValueError:
@@ -130,12 +216,12 @@ class TextFile:
                     try:
                         float(tok)
                     except ValueError:
-                        raise self.error(start + r + 1, f"column {names[c]}: {tok!r} is not a number") from None
+                        raise self.error(start + r + 1, f"column {names[c]}: {str(tok)!r} is not a number") from None
             vals = np.array([[float(t) for t in row] for row in tokens], dtype=float).reshape(tokens.shape)
         bad = ~np.isfinite(vals)
         if bad.any():
             r, c = np.argwhere(bad)[0]
-            raise self.error(start + int(r) + 1, f"column {names[c]}: non-finite value {tokens[r, c]!r}")
+            raise self.error(start + int(r) + 1, f"column {names[c]}: non-finite value {str(tokens[r, c])!r}")
         return vals
 
     def integers(self, values: np.ndarray, start: int, name: str) -> np.ndarray:
@@ -143,17 +229,113 @@ class TextFile:
         bad = (values != np.round(values)) | (np.abs(values) > 2.0**53)
         if bad.any():
             r = int(np.argmax(bad))
-            raise self.error(start + r + 1, f"column {name}: {values[r]!r} is not an integer")
+            raise self.error(start + r + 1, f"column {name}: {float(values[r])!r} is not an integer")
         return values.astype(np.int64)
 
 
-def check_unique_ids(tf: TextFile, ids: np.ndarray, start: int, what: str = "atom id") -> None:
-    """Error naming both lines if an id appears twice (rows start at 0-based line ``start``)."""
+def check_unique_ids(tf: TextFile, ids: np.ndarray, start: int | None = None, what: str = "atom id",
+                     rows: np.ndarray | None = None, minimum: int | None = None) -> None:
+    """Error naming both lines if an id appears twice, or the line of an id below ``minimum``.
+
+    The rows are consecutive lines from 0-based ``start``, or at the 1-based lines ``rows``.
+    """
+    rows = np.arange(start + 1, start + 1 + len(ids)) if rows is None else np.asarray(rows)
+    if minimum is not None and len(ids) and ids.min() < minimum:
+        k = int(np.argmin(ids))
+        raise tf.error(int(rows[k]), f"{what} {int(ids[k])}: ids start at {minimum}")
     order = np.argsort(ids, kind="stable")
     dup = np.nonzero(np.diff(ids[order]) == 0)[0]
     if dup.size:
-        a, b = order[dup[0]], order[dup[0] + 1]
-        raise tf.error(start + int(b) + 1, f"{what} {int(ids[a])} appears twice (lines {start + a + 1} and {start + b + 1})")
+        # the first repeat in file order
+        second = order[dup + 1]
+        b = int(second[np.argmin(rows[second])])
+        a = int(np.nonzero(ids == ids[b])[0][0])
+        raise tf.error(int(rows[b]), f"{what} {int(ids[a])} appears twice (lines {rows[a]} and {rows[b]})")
+
+
+def pair_keys(i: np.ndarray, j: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """(n, 5) int64 rows (min(i, j), max(i, j), image seen from the smaller index): the same
+    contact listed as (i, j, k) or (j, i, -k) gets the same row."""
+    flip = (i > j) | ((i == j) & (image[:, 0] * 9 + image[:, 1] * 3 + image[:, 2] < 0))
+    a, b = np.where(flip, j, i), np.where(flip, i, j)
+    return np.column_stack([a, b, np.where(flip[:, None], -image, image)]).astype(np.int64)
+
+
+def check_unique_pairs(tf: TextFile, i, j, image, ids1, ids2, rows) -> None:
+    """Error naming the file, both lines and the pair if a contact is listed twice (in either
+    order): the reader would otherwise keep one of the two forces."""
+    if len(i) < 2:
+        return
+    keys = pair_keys(np.asarray(i), np.asarray(j), np.asarray(image))
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    repeated = np.nonzero(counts[inverse] > 1)[0]
+    if repeated.size:
+        # the first line that repeats an earlier one, in file order
+        seen = {}
+        for k in repeated[np.argsort(np.asarray(rows)[repeated], kind="stable")]:
+            if inverse[k] in seen:
+                a = seen[inverse[k]]
+                raise tf.error(int(rows[k]), f"pair {int(ids1[a])}-{int(ids2[a])} listed twice (lines {rows[a]} and "
+                                             f"{rows[k]}): duplicate contacts in the force file (newton off, or files "
+                                             "concatenated?)")
+            seen[inverse[k]] = k
+
+
+#: A force file must give the force of at least this fraction of the packing's geometric
+#: contacts (overlapping pairs); below it the file is refused, above it each missing one
+#: is a LoaderWarning (a dump of the same step may miss the odd contact that formed
+#: between the neighbour list and the dump; the missing ones get the law's normal force
+#: and no tangential force).
+MIN_FORCE_COVERAGE = 0.95
+
+
+def check_coverage(tf: TextFile, packing: Packing, cf: ContactForces) -> None:
+    """Compare the pairs of a force file with the packing's geometric contacts.
+
+    FileFormatError below :data:`MIN_FORCE_COVERAGE`, a :class:`LoaderWarning` with the
+    counts when some contacts are missing; a packing whose overlaps the analysis refuses
+    anyway is not checked here (that error comes with the analysis).
+    """
+    import warnings
+
+    from quasistatic.contacts import find_contacts
+    bare = replace(packing, contact_forces=None)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            geo = find_contacts(bare, use_carried_forces=False)
+    except InputError:
+        return
+    n_geo = len(geo)
+    if n_geo == 0:
+        return
+    have = {tuple(r) for r in pair_keys(cf.i, cf.j, cf.image).tolist()}
+    missing = sum(1 for r in pair_keys(geo.i, geo.j, geo.image).tolist() if tuple(r) not in have)
+    if not missing:
+        return
+    covered = n_geo - missing
+    what = (f"the file gives forces for {covered} of the {n_geo} contacts (overlapping pairs) of the packing "
+            f"({missing} missing, {len(cf)} pairs in the file)")
+    if covered < MIN_FORCE_COVERAGE * n_geo:
+        raise tf.error(None, f"{what}: below {MIN_FORCE_COVERAGE:.0%}, a partial file (cut, filtered, of another "
+                             "step or of part of the grains?)")
+    warnings.warn(f"{tf.path}: {what}; the missing ones get the law's normal force and no tangential force",
+                  LoaderWarning, stacklevel=4)
+
+
+def file_units(tf: TextFile, name, line: int | None, option=None):
+    """The unit system ``option`` if given, else the one the file names at 1-based ``line``
+    (an unknown name there is a FileFormatError naming that line)."""
+    from .units import get_units
+    if option is not None and name is not None and str(option).lower() != str(name).lower():
+        raise tf.error(line, f"the file says units {name!r} but units={option!r} was given")
+    if option is not None or name is None:
+        return get_units(option)
+    try:
+        return get_units(name)
+    except InputError as exc:
+        raise tf.error(line, str(exc)) from None
 
 
 def make_box(matrix) -> Box:
@@ -249,7 +431,7 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
     bad = ~(radii > 0)
     if bad.any():
         k = int(np.argmax(bad))
-        raise tf.error(int(rows[k]), f"radius must be positive, got {radii[k]!r}")
+        raise tf.error(int(rows[k]), f"radius must be positive, got {float(radii[k])!r}")
     try:
         box = make_box(box_matrix)
     except InputError as exc:
@@ -260,7 +442,7 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
         raise tf.error(int(rows[k]), f"grain at {positions[k].tolist()}: absurdly far from the cell")
     if not np.all(radii < 1e9 * float(np.abs(box.matrix).max())):
         k = int(np.argmax(~(radii < 1e9 * float(np.abs(box.matrix).max()))))
-        raise tf.error(int(rows[k]), f"radius {radii[k]!r} absurdly large for the cell")
+        raise tf.error(int(rows[k]), f"radius {float(radii[k])!r} absurdly large for the cell")
     s = box.fractional(positions)
     huge = ~np.all(np.abs(s) < 1e9, axis=1)
     if huge.any():
@@ -279,6 +461,7 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
     s = s - shift
     s[s >= 1.0] = 0.0
     pos = box.cartesian(s)
+    _check_coincident(tf, pos, rows)
     if contact_forces is not None and len(contact_forces):
         sh = shift.astype(np.int64)
         contact_forces = replace(contact_forces, image=contact_forces.image + sh[contact_forces.j] - sh[contact_forces.i])
@@ -286,6 +469,20 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
         return Packing(pos, radii, box, material, metadata, contact_forces)
     except InputError as exc:
         raise tf.error(box_line, str(exc)) from None
+
+
+def _check_coincident(tf: TextFile, positions: np.ndarray, rows: np.ndarray) -> None:
+    """Error naming both lines if two grains sit at exactly the same (wrapped) place: a
+    duplicated line, which the analysis would otherwise meet as a full overlap."""
+    _, first, inverse = np.unique(positions, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.ravel()
+    dup = np.nonzero(first[inverse] != np.arange(len(positions)))[0]
+    if dup.size:
+        b = int(dup[np.argmin(rows[dup])])
+        a = int(first[inverse[b]])
+        lo, hi = sorted((int(rows[a]), int(rows[b])))
+        raise tf.error(hi, f"two grains at the same place {positions[b].tolist()} (lines {lo} and {hi}): a duplicated "
+                           "line?")
 
 
 def source_metadata(tf: TextFile, fmt: str, units, **extra) -> dict:

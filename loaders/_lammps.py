@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quasistatic.errors import InputError
+
 from ._common import TextFile
 
 
@@ -28,6 +30,7 @@ class DumpFrame:
     box_line: int        # 1-based line of "ITEM: BOX BOUNDS"
     units: str | None    # from "ITEM: UNITS", if present
     time: float | None   # from "ITEM: TIME", if present
+    units_line: int | None = None  # 1-based line of the units value
 
 
 def frame_starts(tf: TextFile) -> list[int]:
@@ -38,6 +41,8 @@ def frame_starts(tf: TextFile) -> list[int]:
 def pick_frame(tf: TextFile, frame=None, timestep=None) -> tuple[int, int]:
     """(frame number, start line) chosen by ``frame`` (int, negative from the end; default
     last) or by ``timestep``."""
+    if frame is not None and timestep is not None:
+        raise InputError(f"{tf.path}: give frame or timestep, not both (frame={frame}, timestep={timestep})")
     starts = frame_starts(tf)
     if not starts:
         first = next((k for k, ln in enumerate(tf.lines) if ln.strip()), 0)
@@ -45,10 +50,14 @@ def pick_frame(tf: TextFile, frame=None, timestep=None) -> tuple[int, int]:
     if starts[0] != next((k for k, ln in enumerate(tf.lines) if ln.strip()), 0):
         raise tf.error(1, "not a LAMMPS dump: the file does not start with 'ITEM: TIMESTEP'")
     if timestep is not None:
-        for k, s in enumerate(starts):
-            if tf.number(s + 1, "timestep", int) == int(timestep):
-                return k, s
-        raise tf.error(None, f"no frame with timestep {timestep} ({len(starts)} frames)")
+        hits = [k for k, s in enumerate(starts) if tf.number(s + 1, "timestep", int, exact=True) == int(timestep)]
+        if not hits:
+            raise tf.error(None, f"no frame with timestep {timestep} ({len(starts)} frames)")
+        if len(hits) > 1:
+            raise tf.error(starts[hits[1]] + 2, f"timestep {timestep} appears in {len(hits)} frames (lines "
+                                                f"{', '.join(str(starts[k] + 2) for k in hits)}): a restarted run "
+                                                "appended to the file? give the frame instead")
+        return hits[0], starts[hits[0]]
     k = -1 if frame is None else int(frame)
     if not -len(starts) <= k < len(starts):
         raise tf.error(None, f"frame {frame} out of range: the file has {len(starts)} frame(s)")
@@ -60,10 +69,11 @@ def box_from_bounds(tf: TextFile, line: int, flags: list[str]) -> tuple[np.ndarr
     """(H (3, 3), origin (3,)) from the three lines after "ITEM: BOX BOUNDS <flags>" at 0-based ``line``."""
     what = "box bounds"
     if flags and flags[0] == "abc":  # general triclinic (LAMMPS 2023+): a, b, c rows with the origin
-        vals = np.array([tf.number(line + 1 + k, what, float, 4) for k in range(3)])
+        vals = np.array([tf.number(line + 1 + k, what, float, 4, exact=True) for k in range(3)])
         return vals[:, :3].T.copy(), vals[:, 3].copy()
     tilted = len(flags) >= 3 and flags[:3] == ["xy", "xz", "yz"]
-    vals = np.array([tf.number(line + 1 + k, what, float, 3 if tilted else 2) for k in range(3)])
+    # exact: a third number on an orthogonal line is a tilt the ITEM line does not announce
+    vals = np.array([tf.number(line + 1 + k, what, float, 3 if tilted else 2, exact=True) for k in range(3)])
     if tilted:
         xy, xz, yz = vals[:, 2]
         xlo = vals[0, 0] - min(0.0, xy, xz, xy + xz)
@@ -102,15 +112,26 @@ def read_frame_header(tf: TextFile, start: int, kind: str) -> DumpFrame:
     """Parse the ITEM lines of the frame starting at 0-based ``start``; ``kind`` is "ATOMS"
     (dump custom) or "ENTRIES" (dump local)."""
     count_item = "ITEM: NUMBER OF ATOMS" if kind == "ATOMS" else "ITEM: NUMBER OF ENTRIES"
-    timestep = tf.number(start + 1, "timestep", int)
+    timestep = tf.number(start + 1, "timestep", int, exact=True)
+    if timestep < 0:
+        raise tf.error(start + 2, f"negative timestep {timestep}")
     k = start + 2
     count = matrix = origin = None
     box_line = None
     units = time = None
+    seen = {}  # ITEM name -> 1-based line: an item given twice in one header is an error
     while True:
         ln = tf.need(k, f"ITEM: {kind}").strip()
+        item = next((it for it in (count_item, "ITEM: BOX BOUNDS", "ITEM: UNITS", "ITEM: TIME") if ln.startswith(it)), None)
+        if item == "ITEM: TIME" and ln.startswith("ITEM: TIMESTEP"):
+            raise tf.error(k + 1, f"'ITEM: TIMESTEP' inside the header of the frame at line {start + 1}: "
+                                  f"a frame without 'ITEM: {kind}' (file cut and appended to?)")
+        if item is not None:
+            if item in seen:
+                raise tf.error(k + 1, f"'{item}' given twice in the header of one frame (lines {seen[item]} and {k + 1})")
+            seen[item] = k + 1
         if ln.startswith(count_item):
-            count = tf.number(k + 1, count_item[6:].lower(), int)
+            count = tf.number(k + 1, count_item[6:].lower(), int, exact=True)
             if count < 0:
                 raise tf.error(k + 2, f"negative count {count}")
             k += 2
@@ -124,7 +145,7 @@ def read_frame_header(tf: TextFile, start: int, kind: str) -> DumpFrame:
             units = tf.need(k + 1, "units").strip()
             k += 2
         elif ln.startswith("ITEM: TIME"):
-            time = tf.number(k + 1, "time", float)
+            time = tf.number(k + 1, "time", float, exact=True)
             k += 2
         elif ln.startswith(f"ITEM: {kind}"):
             columns = ln[len(f"ITEM: {kind}"):].split()
@@ -143,7 +164,8 @@ def read_frame_header(tf: TextFile, start: int, kind: str) -> DumpFrame:
     if len(set(columns)) != len(columns):
         dup = next(c for c in columns if columns.count(c) > 1)
         raise tf.error(k + 1, f"column {dup!r} appears twice")
-    return DumpFrame(timestep, count, matrix, origin, columns, k + 1, box_line, units, time)
+    units_line = seen["ITEM: UNITS"] + 1 if units is not None else None
+    return DumpFrame(timestep, count, matrix, origin, columns, k + 1, box_line, units, time, units_line)
 
 
 def lammps_cell(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,8 @@ from quasistatic.errors import InputError
 from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import TextFile, build_packing, check_unique_ids, fmt17, ids_metadata, make_material, source_metadata, uniform_density
+from ._common import (TextFile, build_packing, check_unique_ids, file_units, fmt17, ids_metadata, make_material, source_metadata,
+                      uniform_density)
 from ._lammps import lammps_cell
 from .units import get_units
 
@@ -97,7 +98,7 @@ def read(path, *, units=None, law=None, density=None, atom_style=None) -> Packin
     m = re.search(r"units\s*=\s*(\w+)", title)
     if m and units is not None and m.group(1).lower() != str(units).lower():
         raise tf.error(1, f"the title says units = {m.group(1)} but units={units!r} was given")
-    u = get_units(units if units is not None else (m.group(1) if m else None))
+    u = file_units(tf, m.group(1) if m else None, 1, units)
     head, k = _header(tf)
     for key in ("atoms", "xlo xhi", "ylo yhi", "zlo zhi"):
         if key not in head:
@@ -106,6 +107,9 @@ def read(path, *, units=None, law=None, density=None, atom_style=None) -> Packin
     if len(natoms) != 1 or natoms[0] <= 0:
         raise tf.error(head["atoms"][1] + 1, "expected one positive atom count")
     natoms = natoms[0]
+    ntypes = head.get("atom types")
+    if ntypes is not None and (len(ntypes[0]) != 1 or ntypes[0][0] <= 0):
+        raise tf.error(ntypes[1] + 1, "expected one positive count of atom types")
     lohi = []
     for key in ("xlo xhi", "ylo yhi", "zlo zhi"):
         vals, ln = head[key]
@@ -145,7 +149,26 @@ def read(path, *, units=None, law=None, density=None, atom_style=None) -> Packin
     names = ["id", "type", "diameter", "density", "x", "y", "z", "ix", "iy", "iz"][:ncols]
     vals = tf.floats(tok, first, names)
     ids = tf.integers(vals[:, 0], first, "id")
-    check_unique_ids(tf, ids, first)
+    check_unique_ids(tf, ids, first, minimum=1)
+    types = tf.integers(vals[:, 1], first, "type")
+    top = ntypes[0][0] if ntypes is not None else None
+    bad = (types < 1) | (types > top) if top is not None else types < 1
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise tf.error(first + r + 1, f"atom type {int(types[r])} outside 1..{top if top is not None else 'N'}"
+                                      + (f" (header line {ntypes[1] + 1}: {top} atom types)" if top is not None else ""))
+    if ncols == 10:
+        frac = np.any(vals[:, 7:] != np.round(vals[:, 7:]), axis=1)
+        if frac.any():
+            raise tf.error(first + int(np.argmax(frac)) + 1, "image flags ix iy iz must be integers")
+    # a file cut in the middle of its last number: write_data (and our writer, whose titles
+    # start "LAMMPS data file") end the file with an end-of-line; a hand-made file need not,
+    # and is checked by the widths of its last column instead
+    if title.startswith("LAMMPS data file"):
+        tf.require_final_newline("LAMMPS")
+    else:
+        last = max(secs.values(), key=lambda sec: sec[1] + sec[2])
+        tf.check_last_field(list(range(last[1], last[1] + last[2])), comment="#")
     order = np.argsort(ids, kind="stable")
     rows = np.arange(first + 1, first + count + 1)[order]
     radii = 0.5 * vals[order, 2] * u.length

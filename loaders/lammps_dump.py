@@ -19,7 +19,8 @@ from quasistatic.errors import InputError
 from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import TextFile, build_packing, check_unique_ids, finite_rows, fmt17, ids_metadata, make_material, source_metadata, uniform_density
+from ._common import (TextFile, build_packing, check_unique_ids, file_units, finite_rows, fmt17, ids_metadata, make_material,
+                      source_metadata, uniform_density)
 from ._lammps import bounds_lines, lammps_cell, pick_frame, read_frame_header
 from .units import get_units
 
@@ -48,6 +49,7 @@ class AtomFrame:
     columns: list
     box_line: int
     units: str
+    first_row: int = 0   # 1-based line of the "ITEM: ATOMS" header
 
 
 def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, AtomFrame]:
@@ -57,7 +59,7 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
     hdr = read_frame_header(tf, start, "ATOMS")
     if hdr.units is not None and units is not None and hdr.units.lower() != str(units).lower():
         raise tf.error(start + 1, f"the dump says units {hdr.units!r} but units={units!r} was given")
-    u = get_units(units if units is not None else hdr.units)
+    u = file_units(tf, hdr.units, hdr.units_line, units)
     cols = hdr.columns
     if hdr.count == 0:
         raise tf.error(hdr.first_row, "the frame has no atoms")
@@ -66,6 +68,8 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
     if end < len(tf) and tf.lines[end].strip() and not tf.lines[end].startswith("ITEM:"):
         raise tf.error(end + 1, f"more atom rows than 'NUMBER OF ATOMS' = {hdr.count}")
     tok = tf.table(hdr.first_row, hdr.count, len(cols), "atoms")
+    if end == len(tf):  # the frame ends the file: its last number must not be cut
+        tf.require_final_newline("LAMMPS")
     rows = np.arange(hdr.first_row + 1, hdr.first_row + hdr.count + 1)
 
     def col(names):
@@ -74,7 +78,7 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
     if "id" not in cols:
         raise tf.error(hdr.first_row, "missing column 'id'")
     ids = tf.integers(col(["id"])[:, 0], hdr.first_row, "id")
-    check_unique_ids(tf, ids, hdr.first_row)
+    check_unique_ids(tf, ids, hdr.first_row, minimum=1)
     pset = next((p for p in POSITION_SETS if all(c in cols for c in p)), None)
     if pset is None:
         raise tf.error(hdr.first_row, "missing position columns: need x y z, xu yu zu, xs ys zs or xsu ysu zsu")
@@ -86,6 +90,12 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
     radii = None
     if "radius" in cols:
         radii = col(["radius"])[:, 0]
+        if "diameter" in cols:  # both: they must say the same
+            d = col(["diameter"])[:, 0]
+            off = ~(np.abs(d - 2 * radii) <= 1e-12 * np.abs(d))
+            if off.any():
+                k = int(np.argmax(off))
+                raise tf.error(int(rows[k]), f"columns radius and diameter disagree ({float(radii[k])!r} and {float(d[k])!r})")
     elif "diameter" in cols:
         radii = 0.5 * col(["diameter"])[:, 0]
     types = tf.integers(col(["type"])[:, 0], hdr.first_row, "type") if "type" in cols else None
@@ -102,7 +112,7 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
         hdr.timestep, k, hdr.matrix * u.length, ids[order], rows[order], pos[order] * u.length,
         pset[0].endswith("u"), None if radii is None else radii[order] * u.length,
         None if types is None else types[order], None if masses is None else masses[order],
-        {n: v[order] for n, v in vectors.items()}, cols, hdr.box_line, u.name,
+        {n: v[order] for n, v in vectors.items()}, cols, hdr.box_line, u.name, hdr.first_row,
     )
     return tf, af
 
@@ -122,15 +132,27 @@ def read(path, *, frame=None, timestep=None, units=None, law=None, density=None,
     the data file of the run) replaces the dump's cell, which it must match to 1e-5: for
     codes that print the cell with fewer digits than the positions (LIGGGHTS).
     """
+    if radius is not None:
+        try:
+            radius = float(radius)
+        except (TypeError, ValueError):
+            raise InputError(f"radius={radius!r}: expected a number (file units)") from None
+        if not (np.isfinite(radius) and radius > 0):
+            raise InputError(f"radius={radius!r}: must be positive and finite")
     tf, af = read_frame(path, frame, timestep, units)
     if box is not None:
         af.matrix = _override_box(tf, af, box)
     u = get_units(af.units)
     radii = af.radii
+    if radius is not None and radii is not None:
+        # refused rather than applied or ignored: the file's radii are the grains' (docs/loaders.md)
+        have = "radius" if "radius" in af.columns else "diameter"
+        raise InputError(f"{tf.path}, line {af.first_row}: radius={radius:g} given, but the dump has a {have!r} "
+                         "column: radius= is only for dumps without radii (drop --radius)")
     if radii is None:
         if radius is None:
             raise tf.error(af.box_line, "missing column 'radius' or 'diameter' (or give radius=...)")
-        radii = np.full(len(af.ids), float(radius) * u.length)
+        radii = np.full(len(af.ids), radius * u.length)
     file_density = None
     if af.masses is not None and density is None:
         vol = 4.0 / 3.0 * np.pi * radii**3

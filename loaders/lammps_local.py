@@ -30,9 +30,8 @@ import numpy as np
 from quasistatic.errors import InputError
 from quasistatic.packing import ContactForces, Packing
 
-from ._common import TextFile, atom_index, finite_rows, source_of
+from ._common import TextFile, atom_index, check_coverage, check_unique_pairs, file_units, finite_rows, source_of
 from ._lammps import pick_frame, read_frame_header, frame_starts
-from .units import get_units
 
 ROLES = ("id1", "id2", "fn", "fx", "fy", "fz", "ftx", "fty", "ftz", "dx", "dy", "dz")
 _ALIASES = {"c_ids[1]": "id1", "c_ids[2]": "id2", "c_fn": "fn", "c_f[1]": "fx", "c_f[2]": "fy", "c_f[3]": "fz",
@@ -94,7 +93,7 @@ def read_forces(path, packing: Packing, *, columns=None, frame=None, timestep=No
             timestep = src["timestep"]
     _, start = pick_frame(tf, frame, timestep)
     hdr = read_frame_header(tf, start, "ENTRIES")
-    u = get_units(units if units is not None else (hdr.units or src.get("units")))
+    u = file_units(tf, hdr.units, hdr.units_line, units if units is not None or hdr.units else src.get("units"))
     if check_step and src.get("timestep") is not None and hdr.timestep != src["timestep"]:
         raise tf.error(start + 2, f"timestep {hdr.timestep} differs from the packing's ({src['timestep']}, "
                                   f"{src.get('file', 'its file')}): forces of another step")
@@ -107,6 +106,8 @@ def read_forces(path, packing: Packing, *, columns=None, frame=None, timestep=No
     if end < len(tf) and tf.lines[end].strip() and not tf.lines[end].startswith("ITEM:"):
         raise tf.error(end + 1, f"more rows than 'NUMBER OF ENTRIES' = {hdr.count}")
     tok = tf.table(hdr.first_row, hdr.count, len(hdr.columns), "entries")
+    if end == len(tf):  # the frame ends the file: its last number must not be cut
+        tf.require_final_newline("LAMMPS")
     rows = np.arange(hdr.first_row + 1, end + 1)
     sel = sorted(roles, key=roles.get)
     vals = tf.floats(tok[:, [roles[r] for r in sel]], hdr.first_row, sel) if hdr.count else np.zeros((0, len(sel)))
@@ -124,6 +125,7 @@ def read_forces(path, packing: Packing, *, columns=None, frame=None, timestep=No
     if len(fn) and np.isfinite(fn).all() and np.median(fn) < 0:
         raise tf.error(hdr.first_row, "the normal forces come out attractive for most pairs: the force columns "
                                       f"seem to be in the other convention (give force_on={3 - int(force_on)})")
+    check_coverage(tf, packing, cf)
     return cf
 
 
@@ -177,16 +179,7 @@ def _split(tf, packing, roles, v, id1, id2, i, j, rows, u, sign) -> ContactForce
     else:
         ft = np.zeros((nc, 3))
     finite_rows(tf, np.column_stack([fn, ft]), rows, "forces")
-    # each pair once
-    a, b = np.minimum(i, j), np.maximum(i, j)
-    img = np.where((i <= j)[:, None], image, -image)
-    key = np.column_stack([a, b, img])
-    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
-    if nc and counts.max() > 1:
-        dup_key = _[np.argmax(counts > 1)]
-        hits = np.nonzero(np.all(key == dup_key, axis=1))[0]
-        raise tf.error(int(rows[hits[1]]), f"pair {int(id1[hits[0]])}-{int(id2[hits[0]])} listed twice "
-                                           f"(lines {rows[hits[0]]} and {rows[hits[1]]})")
+    check_unique_pairs(tf, i, j, image, id1, id2, rows)
     return ContactForces(i, j, image, fn, ft)
 
 

@@ -38,6 +38,7 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
     box_m = None
     box_line = None
     origin = np.zeros(3)
+    origin_line = None
     data_lines = []
     for k, ln in enumerate(tf.lines):
         s = ln.strip()
@@ -55,6 +56,9 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
                 box_line = k + 1
             m = _ORIGIN.match(s)
             if m:
+                if origin_line is not None:
+                    raise tf.error(k + 1, f"second origin line (first at line {origin_line})")
+                origin_line = k + 1
                 vals = m.group(1).replace(",", " ").split()
                 if len(vals) != 3:
                     raise tf.error(k + 1, "origin: expected 3 numbers")
@@ -73,6 +77,9 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
     names = [t.strip().lower() for t in first]
     if any(re.match(r"^[a-z_]", t) for t in names):
         header_line = data_lines.pop(0) + 1
+        twice = sorted({t for t in names if names.count(t) > 1 and t})
+        if twice:
+            raise tf.error(header_line, f"column {twice[0]!r} named twice in the header {' '.join(first)!r}")
         idx = {}
         for want, alts in (("x", ("x",)), ("y", ("y",)), ("z", ("z",)), ("r", ("r", "radius", "d", "diameter"))):
             hit = next((a for a in alts if a in names), None)
@@ -81,9 +88,12 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
             idx[want] = (names.index(hit), hit)
         cols = [idx[c][0] for c in "xyzr"]
         diameter = idx["r"][1] in ("d", "diameter")
+        # a second size column is not ignored: it must agree with the first
+        sizes = [a for a in ("r", "radius", "d", "diameter") if a in names and a != idx["r"][1]]
+        cols += [names.index(a) for a in sizes]
         ncols = len(names)
     else:
-        cols, diameter, ncols = [0, 1, 2, 3], False, len(names)
+        cols, diameter, ncols, sizes = [0, 1, 2, 3], False, len(names), []
         if ncols < 4:
             raise tf.error(data_lines[0] + 1, f"expected columns x y z r, found {ncols} column(s)")
     if not data_lines:
@@ -94,17 +104,25 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
         if len(row) != ncols:
             raise tf.error(k + 1, f"expected {ncols} columns, found {len(row)}")
         toks.append([row[c].strip() for c in cols])
+    tf.check_last_field(data_lines, sep)
     tok = np.array(toks, dtype=str)
     try:
         vals = tok.astype(float)
     except ValueError:
         vals = None
     if vals is None or not np.all(np.isfinite(vals)):
-        names4 = ["x", "y", "z", "d" if diameter else "r"]
-        vals = np.array([[tf.parse(tok[r, c], k, f"column {names4[c]}") for c in range(4)]
+        names4 = ["x", "y", "z", "d" if diameter else "r", *sizes]
+        vals = np.array([[tf.parse(tok[r, c], k, f"column {names4[c]}") for c in range(len(cols))]
                          for r, k in enumerate(data_lines)])
     pos = (vals[:, :3] * u.length) - origin * u.length
     radii = vals[:, 3] * u.length * (0.5 if diameter else 1.0)
+    for c, name in enumerate(sizes):
+        other = vals[:, 4 + c] * u.length * (0.5 if name in ("d", "diameter") else 1.0)
+        off = ~(np.abs(other - radii) <= 1e-12 * np.abs(radii))
+        if off.any():
+            r = int(np.argmax(off))
+            raise tf.error(data_lines[r] + 1, f"columns {idx['r'][1]} and {name} disagree "
+                                              f"({float(vals[r, 3])!r} and {float(vals[r, 4 + c])!r})")
     meta = {"source": source_metadata(tf, "plain", u, box="option" if box is not None else f"line {box_line}")}
     try:
         material = make_material(law, density)

@@ -31,6 +31,10 @@ def _frames(tf: TextFile) -> list[int]:
         if not tf.lines[k].strip():
             k += 1
             continue
+        if starts and not tf.lines[k].strip().lstrip("+-").isdigit():
+            prev = starts[-1]
+            raise tf.error(k + 1, f"expected the grain count of a next frame, found {tf.lines[k][:60]!r}: more rows "
+                                  f"than the {tf.lines[prev].split()[0]} announced at line {prev + 1}?")
         n = tf.number(k, "number of grains", int)
         if n <= 0:
             raise tf.error(k + 1, f"number of grains must be positive, got {n}")
@@ -52,7 +56,10 @@ def _info(tf: TextFile, k: int) -> dict:
     info = {}
     for it in items:
         key, eq, val = it.partition("=")
-        info[key.strip().lower() if eq else it.lower()] = val if eq else "T"
+        key = key.strip().lower() if eq else it.lower()
+        if key in info:
+            raise tf.error(k + 1, f"comment line: key {key!r} given twice")
+        info[key] = val if eq else "T"
     return info
 
 
@@ -63,6 +70,8 @@ def _properties(tf: TextFile, k: int, text: str):
     props, col = {}, 0
     for a in range(0, len(toks), 3):
         name, typ, cnt = toks[a].lower(), toks[a + 1].upper(), toks[a + 2]
+        if name in props:
+            raise tf.error(k + 1, f"Properties: {name!r} given twice")
         if typ not in ("S", "R", "I", "L") or not cnt.isdigit() or int(cnt) < 1:
             raise tf.error(k + 1, f"Properties: bad entry {':'.join(toks[a:a + 3])!r}")
         props[name] = (col, int(cnt), typ)
@@ -110,10 +119,17 @@ def read(path, *, frame=None, units=None, law=None, density=None) -> Packing:
     if rkey is None or props[rkey][1] != 1:
         raise tf.error(s0 + 2, "Properties: no radius:R:1 (or diameter:R:1) column")
     tok = tf.table(s0 + 2, n, ncols, "grains")
+    tf.check_last_field(range(s0 + 2, s0 + 2 + n))
     pc, rc = props["pos"][0], props[rkey][0]
     vals = tf.floats(tok[:, [pc, pc + 1, pc + 2, rc]], s0 + 2, ["x", "y", "z", rkey])
     pos = (vals[:, :3] - origin) * u.length
     radii = vals[:, 3] * u.length * (0.5 if rkey == "diameter" else 1.0)
+    if rkey == "radius" and "diameter" in props and props["diameter"][1] == 1:  # both: they must agree
+        d = tf.floats(tok[:, [props["diameter"][0]]], s0 + 2, ["diameter"])[:, 0]
+        off = ~(np.abs(d - 2 * vals[:, 3]) <= 1e-12 * np.abs(d))
+        if off.any():
+            r = int(np.argmax(off))
+            raise tf.error(s0 + 3 + r, f"properties radius and diameter disagree ({float(vals[r, 3])!r} and {float(d[r])!r})")
     meta = {"source": source_metadata(tf, "xyz", u, frame=kf)}
     try:
         material = make_material(law, density)

@@ -34,8 +34,8 @@ import numpy as np
 from quasistatic.errors import InputError
 from quasistatic.packing import ContactForces, Packing
 
-from ._common import TextFile, atom_index, build_packing, finite_rows, make_material, source_of, parse_box, source_metadata
-from .units import get_units
+from ._common import (TextFile, atom_index, build_packing, check_coverage, check_unique_ids, check_unique_pairs, file_units,
+                      finite_rows, make_material, parse_box, source_metadata, source_of)
 
 SPHERE_FORMATS = {"x_y_z_r": ["x", "y", "z", "r"], "x_y_z_r_matid": ["x", "y", "z", "r", "matId"],
                   "id_x_y_z_r_matid": ["id", "x", "y", "z", "r", "matId"], "id_x_y_z_r": ["id", "x", "y", "z", "r"]}
@@ -59,12 +59,25 @@ def _scan(tf: TextFile):
                 continue
             m = re.match(r"^#\s*(hsize|density|units|yade)\b[:=]?\s*(.*)$", s, re.I)
             if m:
-                keys[m.group(1).lower()] = (m.group(2), k)
+                key = m.group(1).lower()
+                if key in keys:  # two cells (or densities): which one is meant?
+                    raise tf.error(k + 1, f"'# {m.group(1)}' given twice (lines {keys[key][1] + 1} and {k + 1})")
+                keys[key] = (m.group(2), k)
             continue
         data.append(k)
     if fmt is None:
         raise tf.error(1, "not a YADE export: no '#format ...' first line")
     return fmt, keys, data
+
+
+def _integers(tf: TextFile, values: np.ndarray, rows: np.ndarray, name: str) -> np.ndarray:
+    """int64 ids from float ``values`` of the rows at 1-based lines ``rows`` (not consecutive:
+    comment lines may sit between them)."""
+    bad = (values != np.round(values)) | (np.abs(values) > 2.0**53)
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise tf.error(int(rows[r]), f"column {name}: {float(values[r])!r} is not an integer")
+    return values.astype(np.int64)
 
 
 def _rows(tf: TextFile, data: list[int], names: list[str]) -> np.ndarray:
@@ -76,6 +89,7 @@ def _rows(tf: TextFile, data: list[int], names: list[str]) -> np.ndarray:
         toks.append(row)
     if not toks:
         raise tf.error(None, "no data rows")
+    tf.check_last_field(data)
     tok = np.array(toks, dtype=str)
     try:
         vals = tok.astype(float)
@@ -97,9 +111,8 @@ def read(path, *, box=None, units=None, law=None, density=None, unwrapped=False)
     if fmt not in SPHERE_FORMATS:
         raise tf.error(1, f"YADE format {fmt!r} not supported; known: {', '.join(SPHERE_FORMATS)}")
     names = SPHERE_FORMATS[fmt]
-    if units is None and "units" in keys:
-        units = keys["units"][0].strip() or None
-    u = get_units(units)
+    u = file_units(tf, keys["units"][0].strip() or None if "units" in keys else None,
+                   keys["units"][1] + 1 if "units" in keys else None, units)
     if box is not None:
         h, box_line = parse_box(box).matrix, None
     elif "hsize" in keys:
@@ -113,13 +126,10 @@ def read(path, *, box=None, units=None, law=None, density=None, unwrapped=False)
     vals = _rows(tf, data, names)
     col = {n: vals[:, c] for c, n in enumerate(names)}
     rows = np.array(data) + 1
-    ids = tf.integers(col["id"], data[0], "id") if "id" in col else np.arange(len(data), dtype=np.int64)
+    ids = _integers(tf, col["id"], rows, "id") if "id" in col else np.arange(len(data), dtype=np.int64)
     if "id" in col:
+        check_unique_ids(tf, ids, what="body id", rows=rows, minimum=0)
         order = np.argsort(ids, kind="stable")
-        dup = np.nonzero(np.diff(ids[order]) == 0)[0]
-        if dup.size:
-            a, b = order[dup[0]], order[dup[0] + 1]
-            raise tf.error(int(rows[b]), f"body id {int(ids[a])} appears twice (lines {rows[a]} and {rows[b]})")
     else:
         order = np.arange(len(ids))
     file_density = None
@@ -146,9 +156,10 @@ def read_forces(path, packing: Packing, *, units=None) -> ContactForces:
     (fmt, _), keys, data = _scan(tf)
     if fmt != INTERACTION_FORMAT:
         raise tf.error(1, f"not a YADE interactions file (format {fmt!r}, expected {INTERACTION_FORMAT!r})")
-    if units is None:
-        units = keys["units"][0].strip() if "units" in keys else source_of(packing).get("units")
-    u = get_units(units)
+    if units is None and "units" not in keys:
+        units = source_of(packing).get("units")
+    u = file_units(tf, keys["units"][0].strip() or None if "units" in keys else None,
+                   keys["units"][1] + 1 if "units" in keys else None, units)
     if "hsize" in keys:
         text, k = keys["hsize"]
         vals = [tf.parse(t, k, "hSize") for t in text.replace(",", " ").split()]
@@ -158,11 +169,13 @@ def read_forces(path, packing: Packing, *, units=None) -> ContactForces:
         if not np.allclose(h, packing.box.matrix, rtol=1e-9, atol=1e-12 * np.abs(h).max()):
             raise tf.error(k + 1, "the cell differs from the packing's: interactions of another state or file")
     if not data:
-        return ContactForces(np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)))
+        cf = ContactForces(np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)))
+        check_coverage(tf, packing, cf)
+        return cf
     vals = _rows(tf, data, INTERACTION_COLUMNS)
     rows = np.array(data) + 1
-    id1 = tf.integers(vals[:, 0], data[0], "id1")
-    id2 = tf.integers(vals[:, 1], data[0], "id2")
+    id1 = _integers(tf, vals[:, 0], rows, "id1")
+    id2 = _integers(tf, vals[:, 1], rows, "id2")
     i = atom_index(tf, packing, id1, rows)
     j = atom_index(tf, packing, id2, rows)
     same = i == j
@@ -194,7 +207,10 @@ def read_forces(path, packing: Packing, *, units=None) -> ContactForces:
     with np.errstate(over="ignore", invalid="ignore"):
         ft = ft - np.einsum("ij,ij->i", ft, branch / dist[:, None])[:, None] * branch / dist[:, None]
     finite_rows(tf, np.column_stack([fn, ft]), rows, "forces")
-    return ContactForces(i, j, image, fn, ft)
+    check_unique_pairs(tf, i, j, image, id1, id2, rows)
+    cf = ContactForces(i, j, image, fn, ft)
+    check_coverage(tf, packing, cf)
+    return cf
 
 
 def sniff(head: str) -> bool:

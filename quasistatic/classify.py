@@ -70,6 +70,19 @@ class ExtrapolationWarning(UserWarning):
 
 
 # ------------------------------------------------------------------------------------ table
+#: A reference table is a few kB; a larger file is not one (and is not read whole).
+MAX_TABLE_BYTES = 64 << 20
+
+
+def _unique_keys(pairs) -> dict:
+    """json object hook: a key given twice is an error, not "the last one wins"."""
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise InputError(f"not a reference table: key {k!r} given twice in one object")
+        out[k] = v
+    return out
+
 _COLUMNS = ("state", "seed", "n", "pressure", "phi", "zstar", "x0", "bulk", "shear", "vp", "vs", "density")
 
 
@@ -92,7 +105,10 @@ class ReferenceTable:
         n = len(self.columns["state"])
         cols = {}
         for c in _COLUMNS:
-            v = np.asarray(self.columns[c], dtype=str if c == "state" else (np.int64 if c in ("seed", "n") else float))
+            try:
+                v = np.asarray(self.columns[c], dtype=str if c == "state" else (np.int64 if c in ("seed", "n") else float))
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise InputError(f"reference table: column {c!r} cannot be read as numbers ({exc})") from None
             if v.shape != (n,):
                 raise InputError(f"reference table: column {c!r} has shape {v.shape}, expected ({n},)")
             v.setflags(write=False)
@@ -106,29 +122,72 @@ class ReferenceTable:
         for k in ("young", "poisson", "solid_density"):
             if k not in self.material:
                 raise InputError(f"reference table: material lacks {k!r}")
+            v = self.material[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"reference table: material {k!r} must be a finite number, got {v!r}")
         object.__setattr__(self, "columns", cols)
 
     @classmethod
     def load(cls, path=None) -> "ReferenceTable":
-        """The table in ``path`` (default: the shipped ``quasistatic/data/classify_reference.json``)."""
-        path = REFERENCE_PATH if path is None else Path(path)
+        """The table in ``path`` (default: the shipped ``quasistatic/data/classify_reference.json``).
+
+        Any file that is not such a table (binary, not UTF-8, not JSON, a key given twice,
+        wrong layout, larger than :data:`MAX_TABLE_BYTES`) is an InputError naming it.
+        """
+        default = path is None
+        path = REFERENCE_PATH if default else Path(path)
         try:
-            d = json.loads(Path(path).read_text(encoding="utf-8"))
+            with open(path, "rb") as fh:
+                data = fh.read(MAX_TABLE_BYTES + 1)
         except FileNotFoundError:
-            raise InputError(f"{path}: no reference table (regenerate with benchmarks/make_classify_reference.py)") from None
+            hint = " (regenerate with benchmarks/make_classify_reference.py)" if default else ""
+            raise InputError(f"{path}: no reference table: no such file{hint}") from None
+        except IsADirectoryError:
+            raise InputError(f"{path}: no reference table: is a directory") from None
+        if len(data) > MAX_TABLE_BYTES:
+            raise InputError(f"{path}: not a reference table: larger than {MAX_TABLE_BYTES >> 20} MiB")
+        if b"\x00" in data:
+            raise InputError(f"{path}: not a JSON reference table: binary data (NUL byte at offset {data.index(0)})")
+        try:
+            text = data.decode("utf-8-sig")  # a byte-order mark is accepted
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{path}: not a JSON reference table: not UTF-8 text (byte 0x{data[exc.start]:02x} "
+                             f"at offset {exc.start})") from None
+        try:
+            d = json.loads(text, object_pairs_hook=_unique_keys)
         except json.JSONDecodeError as exc:
             raise InputError(f"{path}: not a JSON reference table ({exc})") from None
-        return cls.from_dict(d)
+        except RecursionError:
+            raise InputError(f"{path}: not a JSON reference table (nested too deeply)") from None
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from None
+        try:
+            return cls.from_dict(d)
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from None
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "ReferenceTable":
         """From the JSON layout: {"samples": [row, ...], "material": {...}, "provenance": {...}}."""
+        if not isinstance(d, Mapping):
+            raise InputError(f"reference table: expected a JSON object, got {type(d).__name__}")
         try:
             rows = d["samples"]
             cols = {c: [r[c] for r in rows] for c in _COLUMNS}
         except (KeyError, TypeError) as exc:
             raise InputError(f"reference table: malformed ({exc!r} missing)") from None
-        return cls(cols, dict(d.get("material", {})), dict(d.get("provenance", {})))
+        for c in _COLUMNS[1:]:  # numbers, not text or booleans; integers where counted
+            for k, v in enumerate(cols[c]):
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+                if ok and c in ("seed", "n"):
+                    ok = float(v).is_integer()
+                if not ok:
+                    raise InputError(f"reference table: samples[{k}].{c} = {v!r} is not "
+                                     f"{'an integer' if c in ('seed', 'n') else 'a number'}")
+        material, provenance = d.get("material", {}), d.get("provenance", {})
+        if not isinstance(material, Mapping) or not isinstance(provenance, Mapping):
+            raise InputError("reference table: 'material' and 'provenance' must be JSON objects")
+        return cls(cols, dict(material), dict(provenance))
 
     def __len__(self) -> int:
         return len(self.columns["state"])

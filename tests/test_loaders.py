@@ -204,7 +204,11 @@ def test_lammps_relaxed_packing_without_tangential_forces_is_not():
 @pytest.mark.parametrize("frame", [1, 2, 3])
 def test_lammps_unrelaxed_frames_are_flagged(frame):
     p = loaders.read(DATA / "hm_compress.dump", frame=frame)
-    p = loaders.attach_forces(p, DATA / "hm_compress.local")  # the local frame of the same timestep
+    if frame == 3:  # LAMMPS's local dump of that step misses 2 of the 298 contacts: said, not refused
+        with pytest.warns(loaders.LoaderWarning, match="296 of the 298 contacts"):
+            p = loaders.attach_forces(p, DATA / "hm_compress.local")
+    else:
+        p = loaders.attach_forces(p, DATA / "hm_compress.local")  # the local frame of the same timestep
     rep = equilibrium_report(p)
     assert rep.n_contacts > 100 and rep.rattler_fraction < 0.9
     assert not rep.is_equilibrium()

@@ -1,5 +1,8 @@
 """Property: a corrupted file gives a valid Packing or a FileFormatError / InputError — nothing else.
 
+Part of the hostile-input suite (with tests/test_loaders_errors.py and
+tests/test_hostile_loaders.py): runs in the default suite, a few seconds.
+
 Valid files of every format are corrupted at random (truncation, deleted, duplicated or
 swapped lines, flipped bytes, replaced tokens); the reader must not crash with a numpy or
 Python error, nor emit a numerical RuntimeWarning.
@@ -94,6 +97,7 @@ def corruption(draw, data: bytes):
 def check(reader, path):
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
+        warnings.simplefilter("ignore", loaders.LoaderWarning)  # e.g. a deleted pair line: said, and valid
         try:
             result = reader(path)
         except (FileFormatError, InputError) as exc:

@@ -32,8 +32,8 @@ def run(args) -> int:
     from ..classify import ReferenceTable, classify
     from ..elasticity import elastic_tensor
 
+    ref = ReferenceTable.load(args.table)  # first: a bad table is refused before any analysis
     packing = packing_from_args(args)
-    ref = ReferenceTable.load(args.table)
     result = elastic_tensor(packing)
     c = classify(result, table=ref, route=args.route, young=getattr(packing.material.law, "E", None),
                  poisson=getattr(packing.material.law, "nu", None))

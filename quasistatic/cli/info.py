@@ -7,6 +7,7 @@ provenance.  ``--json`` prints the same as one JSON object.
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import numpy as np
@@ -65,13 +66,24 @@ def read_packing(args) -> Packing:
             "timestep": args.timestep, "radius": args.radius}
     fopts = {"columns": args.columns, "force_on": args.force_on}
     fopts = {k: v for k, v in fopts.items() if v is not None}
+    if args.forces is None and (fopts or args.forces_format is not None):
+        given = [f"--{k.replace('_', '-')}" for k in fopts] + (["--forces-format"] if args.forces_format else [])
+        raise InputError(f"{', '.join(given)}: options of a --forces file, but no --forces was given")
     fmt = args.format
     if fmt in (None, "quasistatic", "h5"):
         name = loaders.detect(args.input) if fmt is None else "quasistatic"
         if name == "quasistatic":
             opts["index"] = opts.pop("frame")
-    return loaders.read(args.input, fmt, forces=args.forces, forces_format=args.forces_format,
-                        forces_options=fopts, **opts)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", loaders.LoaderWarning)
+        packing = loaders.read(args.input, fmt, forces=args.forces, forces_format=args.forces_format,
+                               forces_options=fopts, **opts)
+    for w in caught:  # the loaders' warnings as one line each; others as Python shows them
+        if issubclass(w.category, loaders.LoaderWarning):
+            print(f"quasistatic {getattr(args, 'command', 'info')}: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return packing
 
 
 def summary(packing: Packing, tolerance: float = EQUILIBRIUM_TOLERANCE) -> dict:
