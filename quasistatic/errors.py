@@ -55,3 +55,29 @@ class EquilibriumError(QuasistaticError):
 
 class ConvergenceError(QuasistaticError):
     """An iterative procedure (MD equilibration, iterative solve) did not converge."""
+
+
+class LawValidityError(InputError):
+    """A state beyond the validity range of the contact law: overlaps h/(R_i+R_j) above
+    quasistatic.contacts.MAX_RELATIVE_OVERLAP (an MD run asked for a pressure or strain the
+    law cannot describe).
+
+    Attributes: ``overlap`` (the largest relative overlap), ``pressure`` (Pa, measured),
+    ``target`` (Pa, asked for), ``strain`` (axial strain of a triaxial test, or None).
+    """
+
+    def __init__(self, message: str, *, overlap: float = float("nan"), pressure: float = float("nan"),
+                 target: float = float("nan"), strain=None):
+        super().__init__(message)
+        self.overlap, self.pressure, self.target, self.strain = overlap, pressure, target, strain
+
+
+class ResourceError(QuasistaticError, MemoryError):
+    """A computation would need more memory than the machine has: refused before allocating.
+
+    Attributes: ``needed`` and ``available`` (bytes; ``available`` None when unknown).
+    """
+
+    def __init__(self, message: str, *, needed: int = 0, available: int | None = None):
+        super().__init__(message)
+        self.needed, self.available = int(needed), available

@@ -158,10 +158,13 @@ def parse_law(text: str) -> Law:
         key, eq, value = item.partition("=")
         if not eq:
             raise InputError(f"--law {text!r}: expected KEY=VALUE, got {item!r}")
+        key = key.strip()
+        if key in kwargs:  # "E=70e9,E=1e9": refused, not the last one silently kept
+            raise InputError(f"--law {text!r}: parameter {key} given twice")
         try:
-            kwargs[key.strip()] = float(value)
+            kwargs[key] = float(value)
         except ValueError:
-            raise InputError(f"--law {text!r}: {key.strip()} = {value!r} is not a number") from None
+            raise InputError(f"--law {text!r}: {key} = {value!r} is not a number") from None
     try:
         return _LAWS[name](**kwargs)
     except TypeError:

@@ -27,6 +27,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .errors import IndefiniteStiffnessError, SingularStiffnessError, StiffnessError
+from .resources import require_memory
 
 try:  # scikit-sparse
     import sksparse.cholmod as _cholmod
@@ -150,6 +151,7 @@ class Symbolic:
             raise ValueError(f"matrix must be square, got {a.shape}")
         a.sum_duplicates()
         a.sort_indices()
+        _require_factor_memory(a)
         self.n, self.ordering = a.shape[0], ordering
         self.indptr, self.indices = a.indptr.copy(), a.indices.copy()
         # one int64 key per stored entry, column-major like the CSC arrays (sorted)
@@ -224,6 +226,16 @@ def _splu_factor(a: sp.csc_matrix, ordering: str) -> Factor:
     return Factor(n, "splu", ordering, int(lu.L.nnz + lu.U.nnz), lu.solve)
 
 
+def _require_factor_memory(a) -> None:
+    """Refuse a direct factorization whose factor cannot fit in memory.  Estimate: nnz(L) ≈
+    0.1 nnz(A) √n on the benchmark packings (METIS, benchmarks/results/core_scaling.md), taken
+    at 0.08 and 8 bytes an entry (the lower side), at most the dense triangle."""
+    n, nnz = a.shape[0], a.nnz
+    require_memory(8.0 * min(0.08 * nnz * np.sqrt(n), n * (n + 1) / 2.0),
+                   f"the direct factorization of a {n}-unknown matrix ({nnz} entries)",
+                   "use the iterative solver (--solver cg)")
+
+
 def factorize(a, method: str = "auto", ordering: str = "default") -> Factor:
     """Factorize the symmetric positive definite sparse matrix ``a`` (n, n).
 
@@ -246,6 +258,7 @@ def factorize(a, method: str = "auto", ordering: str = "default") -> Factor:
                 SolverFallbackWarning, stacklevel=2,
             )
             method = "splu"
+    _require_factor_memory(a)
     if method == "cholmod":
         if not cholmod_available():
             raise StiffnessError("method='cholmod' asked for but scikit-sparse is not installed")

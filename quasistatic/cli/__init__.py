@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 
 from .. import __version__
@@ -36,6 +38,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run ``quasistatic ARGV``; the exit status (0, 2 on bad input, 130 interrupted, 141 when
+    the reader of stdout went away)."""
+    try:
+        try:
+            return _main(argv)
+        finally:
+            sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+    except BrokenPipeError:
+        return _broken_pipe()
+
+
+def _broken_pipe() -> int:
+    """The reader of our output went away (``quasistatic ... | head``): stop quietly, with the
+    status of a process killed by SIGPIPE (128 + 13), and point stdout and stderr to
+    /dev/null so that the interpreter's final flush does not print "Exception ignored"."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for stream in (sys.stdout, sys.stderr):
+            os.dup2(devnull, stream.fileno())
+    except (OSError, ValueError, AttributeError):  # not a real file (captured): nothing to flush
+        pass
+    return 128 + getattr(signal, "SIGPIPE", 13)
+
+
+def _main(argv) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -47,6 +74,12 @@ def main(argv=None) -> int:
         if args.traceback:
             raise
         print(f"quasistatic {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:  # one that no estimate foresaw (a ResourceError is caught above)
+        if args.traceback:
+            raise
+        detail = f" ({exc})" if str(exc) else ""
+        print(f"quasistatic {args.command}: error: out of memory{detail}; try a smaller input", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"quasistatic {args.command}: interrupted", file=sys.stderr)

@@ -51,9 +51,20 @@ def add_stiffness_options(parser) -> None:
                         help="contacts at the Coulomb limit: elastic (default) or free to slide (K_T = 0)")
 
 
+def law_argument(text: str):
+    """``--law`` TEXT as a law; argparse shows the library's own message on error (e.g.
+    "HertzMindlin.nu must lie in (-1, 0.5)"), not its generic "invalid value"."""
+    import argparse
+
+    try:
+        return parse_law(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_law_option(parser, help_default: str = "the law stored in the file") -> None:
     parser.add_argument(
-        "--law", type=parse_law, default=None, metavar="LAW",
+        "--law", type=law_argument, default=None, metavar="LAW",
         help=f"contact law, e.g. hertz-mindlin:E=70e9,nu=0.3,mu=0.3 or linear:kn=1e3,kt=0,mu=0 (default: {help_default})",
     )
 
@@ -73,12 +84,22 @@ def table(rows, headers) -> str:
     return "\n".join(out)
 
 
-def positive_list(text: str, option: str, unit: str = "") -> list[float]:
-    """Comma-separated positive finite numbers of ``option`` (named in the error, with ``unit``)."""
+def positive_list(text: str, option: str, unit: str = "", *, increasing: bool = False) -> list[float]:
+    """Comma-separated positive finite numbers of ``option`` (named in the error, with
+    ``unit``); an empty item ("1e5,,1e6") is an error, and so is, with ``increasing``, a
+    value not above the one before it."""
+    items = [x.strip() for x in text.split(",")]
+    if not text.strip() or "" in items:
+        raise InputError(f"{option} {text!r}: empty item; expected comma-separated numbers{unit and ' ' + unit}")
     try:
-        values = [float(x) for x in text.split(",") if x.strip()]
+        values = [float(x) for x in items]
     except ValueError:
         raise InputError(f"{option} {text!r}: expected comma-separated numbers{unit and ' ' + unit}") from None
-    if not values or any(not (v > 0 and math.isfinite(v)) for v in values):
+    if any(not (v > 0 and math.isfinite(v)) for v in values):
         raise InputError(f"{option} {text!r}: values must be positive and finite")
+    if increasing:
+        bad = [k for k in range(1, len(values)) if not values[k] > values[k - 1]]
+        if bad:
+            k = bad[0]
+            raise InputError(f"{option} {text!r}: values must increase, but {items[k]} follows {items[k - 1]}")
     return values

@@ -10,10 +10,35 @@ from pathlib import Path
 from ..errors import ConvergenceError
 
 
+def seconds(text: str) -> float:
+    """A duration >= 0 in seconds (argparse type: a bad value is an argparse error, exit 2)."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value >= 0:  # NaN too
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0, got {text!r}")
+    return value
+
+
+def md_settings(**options):
+    """MD Settings with the fields given on the command line (``options``: field -> value,
+    None for the default); a value out of range is refused under its option's name
+    (dt_fraction -> --dt-fraction), not recorded as it is."""
+    from ..md.protocol import Settings, check_setting
+
+    given = {k: v for k, v in options.items() if v is not None}
+    for name, value in given.items():
+        check_setting(name, value, "--" + name.replace("_", "-"))
+    return Settings(**given)
+
+
 def add_run_arguments(parser) -> None:
     """--checkpoint, --checkpoint-interval, --quiet, -o/--output: how every MD command runs."""
     parser.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
-    parser.add_argument("--checkpoint-interval", type=float, default=60.0, help="seconds between checkpoints")
+    parser.add_argument("--checkpoint-interval", type=seconds, default=60.0, help="seconds between checkpoints")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
     parser.add_argument("-o", "--output", required=True, help="output HDF5 file")
 

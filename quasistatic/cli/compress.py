@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..errors import ConvergenceError
 from ._common import positive_list
-from ._md import add_run_arguments, checkpoint_path, read_start
+from ._md import add_run_arguments, checkpoint_path, md_settings, read_start
 
 
 def add_parser(subparsers) -> None:
@@ -17,7 +17,8 @@ def add_parser(subparsers) -> None:
                     "/packing = the last state.",
     )
     p.add_argument("file", help="input HDF5 file (an equilibrated packing, e.g. from `quasistatic prepare`)")
-    p.add_argument("--pressures", required=True, help="comma-separated pressures in Pa, e.g. 1e4,1e5,1e6,1e7,1e8")
+    p.add_argument("--pressures", required=True,
+                   help="comma-separated increasing pressures in Pa, e.g. 1e4,1e5,1e6,1e7,1e8")
     p.add_argument("--inertia", type=float, default=None, help="inertia-number cap (default 1e-3)")
     add_run_arguments(p)
     p.set_defaults(func=run)
@@ -25,12 +26,12 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from .. import io
-    from ..md import Settings, compress_isotropic
+    from ..md import compress_isotropic
     from ._common import table
 
-    pressures = positive_list(args.pressures, "--pressures", "(Pa)")
+    pressures = positive_list(args.pressures, "--pressures", "(Pa)", increasing=True)
+    settings = md_settings(inertia=args.inertia)
     pack = read_start(args.file)
-    settings = Settings() if args.inertia is None else Settings(inertia=args.inertia)
     out = Path(args.output)
     ckpt = checkpoint_path(args, announce=False)
     try:

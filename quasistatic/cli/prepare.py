@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from ._md import add_run_arguments, best_state_saved, checkpoint_path
+from ._md import add_run_arguments, best_state_saved, checkpoint_path, md_settings
 
 
 def add_parser(subparsers) -> None:
@@ -18,9 +18,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--state", choices=["A", "B", "C", "D"], default="A", help="recipe (default A)")
     p.add_argument("--n", type=int, default=4000, help="number of grains (default 4000)")
     p.add_argument("--pressure", type=float, default=1e4, help="target pressure, Pa (default 1e4)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="random seed, an integer >= 0 (default 0)")
     p.add_argument("--mu", type=float, default=0.3, help="final friction coefficient (default 0.3)")
-    p.add_argument("--zeta", type=float, default=None, help="normal damping, fraction of critical (default 0.98)")
+    p.add_argument("--zeta", type=float, default=None,
+                   help="normal damping of the frictionless phases, fraction of critical (default 0.98)")
     p.add_argument("--inertia", type=float, default=None, help="inertia-number cap of the compaction (default 1e-3)")
     p.add_argument("--dt-fraction", type=float, default=None, help="time step / collision time (default 0.04)")
     p.add_argument("--max-inertial-times", type=float, default=None,
@@ -30,21 +31,14 @@ def add_parser(subparsers) -> None:
 
 
 def settings_from_args(args):
-    from ..md import Settings
-
-    kw = {}
-    if args.zeta is not None:
-        kw["zeta"] = args.zeta
-    if args.inertia is not None:
-        kw["inertia"] = args.inertia
-    if args.dt_fraction is not None:
-        kw["dt_fraction"] = args.dt_fraction
-    if args.max_inertial_times is not None:
-        kw["max_inertial_times"] = args.max_inertial_times
-    try:
-        return Settings(**kw)
-    except TypeError as exc:  # pragma: no cover
-        raise InputError(str(exc)) from None
+    """The MD Settings of the options, each checked under its name; --zeta is refused where no
+    phase is frictionless (B and D with --mu > 0: their damping is zeta_frictional), rather
+    than recorded and ignored."""
+    if args.zeta is not None and args.state in ("B", "D") and args.mu > 0:
+        raise InputError(f"--zeta is the damping of the frictionless phases, and recipe {args.state} with "
+                         f"--mu {args.mu:g} has none (its phases are damped by zeta_frictional)")
+    return md_settings(zeta=args.zeta, inertia=args.inertia, dt_fraction=args.dt_fraction,
+                       max_inertial_times=args.max_inertial_times)
 
 
 def run(args) -> int:
@@ -52,11 +46,12 @@ def run(args) -> int:
     from ..md import prepare_state
 
     out = Path(args.output)
+    settings = settings_from_args(args)
     ckpt = checkpoint_path(args)
     with best_state_saved(out):
         pack, run_ = prepare_state(
             args.state, n=args.n, pressure=args.pressure, seed=args.seed, mu=args.mu,
-            settings=settings_from_args(args), progress=not args.quiet, checkpoint=ckpt,
+            settings=settings, progress=not args.quiet, checkpoint=ckpt,
             checkpoint_interval=args.checkpoint_interval, return_run=True,
         )
     io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})

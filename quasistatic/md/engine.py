@@ -18,7 +18,20 @@ from ..box import Box
 from ..errors import InputError
 from ..laws import HertzMindlin, Law, Linear, is_frictionless
 from ..packing import ContactForces, Material, Packing
+from ..resources import MAX_GRAINS, require_memory
 from . import _kernels as K
+
+#: bytes per grain of an MD engine, the lower side: a neighbour list of 12 N pairs (96 B
+#: each: indices, images, springs), built next to the old one at each rebuild, and the
+#: per-grain arrays (measured: about 10 kB per grain in all)
+MD_BYTES_PER_GRAIN = 4000
+
+
+def require_md_memory(n: int) -> None:
+    """Refuse an MD system of ``n`` grains beyond MAX_GRAINS or the available memory."""
+    if n > MAX_GRAINS:
+        raise InputError(f"n = {n}: more than the limit of {MAX_GRAINS:.0e} grains")
+    require_memory(MD_BYTES_PER_GRAIN * n, f"an MD run of {n} grains", "use fewer grains")
 
 
 def law_constants(law: Law) -> tuple[int, float, float, float]:
@@ -66,6 +79,8 @@ class Check:
     rattler_fraction: float
     phi: float
     n_contacts: int
+    #: largest relative overlap h/(R_i+R_j) of the contacts (the contact law's validity measure)
+    max_overlap: float = 0.0
 
 
 class Engine:
@@ -102,6 +117,7 @@ class Engine:
             raise InputError(f"md: positions must have shape ({n}, 3), got {pos.shape}")
         if n < 2:
             raise InputError("md: need at least two grains")
+        require_md_memory(n)
         self.n = n
         # sort grains by cell at rebuilds (cache locality); pointless below a few hundred
         self.sort = n >= 256 if sort is None else bool(sort)
@@ -451,7 +467,16 @@ class Engine:
         kin = ek / eel if eel > 0 else (0.0 if ek == 0 else math.inf)
         zs = coordination_backbone(pairs, ratt) if nc else 0.0
         return Check(fres, tres, sig, float(np.trace(sig) / 3.0), kin, float(fmean), 2.0 * nc / self.n, zs,
-                     float(ratt.mean()), self.phi, nc)
+                     float(ratt.mean()), self.phi, nc, self._max_overlap(mask))
+
+    def _max_overlap(self, mask) -> float:
+        """Largest h/(R_i+R_j) over the pairs of ``mask`` (0 without contacts)."""
+        if not mask.any():
+            return 0.0
+        i, j = self.pi[:self.npair][mask], self.pj[:self.npair][mask]
+        l = _times_matrix(self.s[j] - self.s[i] + self.pk[:self.npair][mask], self.H)
+        rsum = self.radii[i] + self.radii[j]
+        return float(np.max(1.0 - np.sqrt(np.einsum("ij,ij->i", l, l)) / rsum))
 
     def contact_forces(self) -> ContactForces:
         """The contacts now overlapping with their elastic normal force and spring force

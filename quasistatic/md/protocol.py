@@ -11,20 +11,22 @@ continues bit for bit: it ends in the same state as an uninterrupted one.
 from __future__ import annotations
 
 import math
+import numbers
 import sys
 import time as _time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..box import Box
-from ..errors import ConvergenceError, InputError
+from ..contacts import MAX_RELATIVE_OVERLAP
+from ..errors import ConvergenceError, InputError, LawValidityError
 from ..laws import HertzMindlin, Law, is_frictionless
 from ..packing import Material, Packing
 from . import _kernels as K
 from .checkpoint import load_checkpoint, save_checkpoint
-from .engine import Check, Engine
+from .engine import Check, Engine, require_md_memory
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,10 @@ class Criteria:
     torque: float = 1e-4
     pressure: float = 1e-4
     kinetic: float = 1e-8
+
+    def __post_init__(self):
+        for f in fields(self):
+            check_setting(f.name, getattr(self, f.name), f"Criteria.{f.name}", _POSITIVE)
 
     def errors(self, c: Check, target: float) -> dict:
         """Each measure divided by its tolerance (≤ 1 means satisfied)."""
@@ -97,8 +103,53 @@ class Settings:
     max_inertial_times: float = 3000.0
     criteria: Criteria = field(default_factory=Criteria)
 
+    def __post_init__(self):
+        for f in fields(self):
+            if f.name != "criteria":
+                check_setting(f.name, getattr(self, f.name))
+        if not isinstance(self.criteria, Criteria):
+            raise InputError(f"Settings.criteria must be a Criteria, got {type(self.criteria).__name__}")
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+_POSITIVE = (0.0, math.inf, False, False)
+#: range of each Settings field: (low, high, low included, high included)
+SETTING_RANGES = {
+    "dt_fraction": (0.0, 0.5, False, True),  # velocity Verlet turns unstable near 0.64 τ_c
+    "zeta": (0.0, 1.0, True, False),  # fractions of critical damping
+    "zeta_frictional": (0.0, 1.0, True, False),
+    "skin": (0.0, 1.0, False, True),  # in mean diameters: a larger skin lists (nearly) all pairs
+    "phi_gas": (0.0, 0.35, False, True),  # random sequential addition jams near 0.38
+    "gas_speed": (0.0, math.inf, True, False),
+    "phi_dense": (0.0, 1.0, False, False),
+    "inertia_gas": (0.0, 1.0, False, True),  # inertia numbers: I > 1 is no compaction, a collision
+    "inertia": (0.0, 1.0, False, True),
+    "tau": _POSITIVE,
+    "tau_frictional": _POSITIVE,
+    "fire_dt_max": (1.0, math.inf, True, False),  # FIRE lets the step grow from the reference step
+    "mix_time": _POSITIVE,
+    "far_pressure": (0.0, 1.0, True, True),
+    "check_every": (1, 10**9, True, True),
+    "max_inertial_times": _POSITIVE,
+}
+
+
+def check_setting(name: str, value, label: str | None = None, bounds=None) -> None:
+    """Raise InputError unless ``value`` is a number (an integer for check_every) in the
+    range of the Settings field ``name`` (:data:`SETTING_RANGES`, or ``bounds``); the
+    message names ``label`` (default ``Settings.<name>``; the CLI gives its option)."""
+    label = label or f"Settings.{name}"
+    lo, hi, lo_in, hi_in = SETTING_RANGES[name] if bounds is None else bounds
+    kind = numbers.Integral if name == "check_every" else numbers.Real
+    if isinstance(value, bool) or not isinstance(value, kind):
+        what = "an integer" if kind is numbers.Integral else "a number"
+        raise InputError(f"{label} must be {what}, got {value!r}")
+    ok = (value >= lo if lo_in else value > lo) and (value <= hi if hi_in else value < hi)
+    if not ok:  # NaN fails both comparisons
+        interval = f"{'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+        raise InputError(f"{label} must lie in {interval}, got {value!r}")
 
 
 class Progress:
@@ -137,6 +188,9 @@ class Run:
         self.settings = settings
         self.progress = progress if isinstance(progress, Progress) else Progress(bool(progress))
         self.checkpoint = Path(checkpoint) if checkpoint else None
+        if isinstance(checkpoint_interval, bool) or not isinstance(checkpoint_interval, numbers.Real) \
+                or not checkpoint_interval >= 0:
+            raise InputError(f"checkpoint_interval must be a number of seconds >= 0, got {checkpoint_interval!r}")
         self.checkpoint_interval = float(checkpoint_interval)
         self.final_frictionless = final_frictionless
         self.meta = dict(meta or {})
@@ -219,6 +273,7 @@ class Run:
         done = steps_done
         while True:
             c = eng.check(self.final_frictionless)
+            check_law_validity(eng, c, name, target)
             self._record(name, c, target)
             self.progress(name, eng, c, target)
             if stop(c, done):
@@ -265,6 +320,27 @@ class Run:
 
 
 # =============================================================================== helpers
+def check_law_validity(eng: Engine, c: Check, phase: str, target: float, strain: float | None = None) -> None:
+    """Raise LawValidityError when a contact of the checked state ``c`` overlaps beyond the
+    contact law's validity range, h/(R_i+R_j) > contacts.MAX_RELATIVE_OVERLAP: the limit the
+    analysis applies to a packing it reads (a run carried past it would save a state that
+    no command accepts).  Called at every check of every phase; the message gives the
+    pressure (and the axial ``strain`` of a triaxial test) at which the law broke."""
+    if not c.max_overlap > MAX_RELATIVE_OVERLAP:
+        return
+    at = f"P = {c.pressure:.3g} Pa (target {target:.3g} Pa)"
+    if strain is not None and math.isfinite(strain):
+        at += f", axial strain eps_a = {strain:.4g}"
+    law = eng.law
+    params = ", ".join(f"{k} = {v:g}" for k, v in law.to_dict().items() if k != "name")
+    raise LawValidityError(
+        f"md phase {phase!r}: contact overlap h/(R_i+R_j) = {c.max_overlap:.3g} exceeds the validity limit "
+        f"{MAX_RELATIVE_OVERLAP:g} of the contact law ({law.name}: {params}) at {at}; the law cannot carry "
+        "this load: lower the pressure (or the strain) or use a stiffer material",
+        overlap=c.max_overlap, pressure=c.pressure, target=target, strain=strain,
+    )
+
+
 def _rng(seed):
     return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
@@ -435,9 +511,12 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     state = str(state).upper()
     if state not in STATES:
         raise InputError(f"state must be one of A, B, C, D, got {state!r}")
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+        raise InputError(f"n must be an integer, got {n!r}")
     n = int(n)
     if n < 20:
         raise InputError(f"n must be at least 20, got {n}")
+    require_md_memory(n)
     if not (pressure > 0 and math.isfinite(pressure)):
         raise InputError(f"pressure must be positive, got {pressure!r}")
     material = Material.glass() if material is None else material
@@ -445,8 +524,9 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     s = Settings() if settings is None else settings
     if overrides:
         s = replace(s, **overrides)
-    if isinstance(seed, np.random.Generator):
-        raise InputError("prepare_state: give an integer seed (it is recorded and names the checkpoint run)")
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer (it is recorded and names the checkpoint run), "
+                         f"got {seed!r}")
     seed = int(seed)
     meta = {"state": state, "n": n, "pressure": float(pressure), "seed": seed, "mu": float(mu),
             "diameter": float(diameter), "settings": s.to_dict(), "material": material.to_dict()}

@@ -34,7 +34,7 @@ from ..laws import is_frictionless
 from ..packing import Packing
 from . import _kernels as K
 from .engine import Check, Engine, _Pairs
-from .protocol import Criteria, Run, Settings, _dt, _tau, compact
+from .protocol import Criteria, Run, Settings, _dt, _tau, check_law_validity, compact
 
 AXIAL = 2  # 0-based index of the axial axis (axis 3)
 LATERAL = (0, 1)
@@ -192,6 +192,7 @@ def _loop(run: Run, name: str, pressure: float, stop, advance, max_steps: int, d
         c = eng.check(run.final_frictionless)
         run._record(name, c, pressure)
         r = row(c)
+        check_law_validity(eng, c, name, pressure, r["eps_a"])
         r["cpu_s"] = _cpu(run)
         for k in FIELDS:
             run.log[k].append(r[k])
