@@ -81,3 +81,10 @@ class ResourceError(QuasistaticError, MemoryError):
     def __init__(self, message: str, *, needed: int = 0, available: int | None = None):
         super().__init__(message)
         self.needed, self.available = int(needed), available
+
+
+class OutputError(QuasistaticError, OSError):
+    """An output cannot be written: disk full, file-size limit, or another run holds its lock.
+
+    The message names the file; the previous file of that name, if any, is left intact.
+    """

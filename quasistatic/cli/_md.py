@@ -53,6 +53,33 @@ def checkpoint_path(args, *, announce: bool = True) -> Path:
     return ckpt
 
 
+def unconverged_path(out: Path) -> Path:
+    """Where a failed run writing ``out`` saves its best state: OUTPUT-stem.unconverged.h5."""
+    return out.with_name(out.stem + ".unconverged.h5")
+
+
+def locked_outputs(run):
+    """``run`` of an MD command (prepare, compress, triaxial), with its outputs (-o, the
+    checkpoint, the unconverged state) refused if they would destroy its input FILE or a
+    file of another kind (io.guard_outputs), and locked for the whole run (io.output_lock):
+    a second run on the same output or checkpoint fails at once, naming the process."""
+    import functools
+
+    @functools.wraps(run)
+    def locked(args):
+        from .. import io
+
+        out = Path(args.output)
+        ckpt = checkpoint_path(args, announce=False)
+        io.guard_outputs({"-o/--output": (out, "hdf5"), "--checkpoint": (ckpt, "checkpoint"),
+                          "(unconverged state of -o)": (unconverged_path(out), "hdf5")},
+                         inputs=[getattr(args, "file", None)])
+        with io.output_lock(out, ckpt):
+            return run(args)
+
+    return locked
+
+
 def read_start(path, index: int | None = None):
     """The starting packing of an MD command; a note on stderr when it carries no contact
     forces (the tangential springs then start at zero)."""
@@ -77,6 +104,6 @@ def best_state_saved(out: Path):
             raise
         from .. import io
 
-        bad = out.with_name(out.stem + ".unconverged.h5")
+        bad = unconverged_path(out)
         io.save(bad, best, log=getattr(err, "log", None), results={"convergence_error": {"message": str(err)}})
         raise ConvergenceError(f"{err} -> best state saved to {bad}") from None

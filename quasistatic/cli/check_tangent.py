@@ -46,6 +46,9 @@ def run(args) -> int:
     for name, v in (("--precision", args.precision), ("--inertia", args.inertia)):
         if not v > 0:
             raise InputError(f"{name} must be positive, got {v}")
+    from ..io import guard_outputs
+
+    guard_outputs({"-o/--output": (args.output, "hdf5"), "--plot": args.plot}, inputs=[args.file])
     pack = read_any(args.file, index=args.index)
     res = tangent_check(pack, amps, precision=args.precision, inertia=args.inertia, sliding=args.sliding,
                         progress=not args.quiet)

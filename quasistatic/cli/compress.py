@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..errors import ConvergenceError
 from ._common import positive_list
-from ._md import add_run_arguments, checkpoint_path, md_settings, read_start
+from ._md import add_run_arguments, checkpoint_path, locked_outputs, md_settings, read_start, unconverged_path
 
 
 def add_parser(subparsers) -> None:
@@ -21,7 +21,7 @@ def add_parser(subparsers) -> None:
                    help="comma-separated increasing pressures in Pa, e.g. 1e4,1e5,1e6,1e7,1e8")
     p.add_argument("--inertia", type=float, default=None, help="inertia-number cap (default 1e-3)")
     add_run_arguments(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=locked_outputs(run))
 
 
 def run(args) -> int:
@@ -41,7 +41,7 @@ def run(args) -> int:
     except ConvergenceError as err:
         best = getattr(err, "packing", None)
         if best is not None:
-            bad = out.with_name(out.stem + ".unconverged.h5")
+            bad = unconverged_path(out)
             done = [p for p in getattr(err, "done", []) if p is not None]
             io.save(bad, best, series=done + [best], labels=[f"{p.metadata.get('pressure_target', '?')}" for p in done]
                     + ["unconverged"], log=getattr(err, "log", None))

@@ -27,8 +27,10 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     import loaders
-    from ..io import save
+    from ..io import guard_output, save
 
+    box_file = args.box[0] if args.box and len(args.box) == 1 else None  # --box may name a file
+    guard_output(args.output, inputs=[args.input, args.forces, box_file])
     packing = read_packing(args)
     s = summary(packing, args.tolerance)
     out = Path(args.output)

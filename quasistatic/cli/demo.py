@@ -48,6 +48,10 @@ def run(args) -> int:
 
         raise InputError(f"--states: unknown state(s) {', '.join(bad)}; choose among A, B, C, D")
     out = Path(args.out)
+    from ..io import guard_outputs
+
+    guard_outputs({"--out": (out, "folder"), **{f"--out (state {s})": (out / f"state_{s}.h5", "hdf5") for s in states},
+                   **{f"--out (report {n})": (out / n, "text") for n in ("report.md", "report.json") if args.report}})
     rows = []
     t_all = time.perf_counter()
     # A and C of one seed share their frictionless assembly: made once, then removed

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..io import save
+from ..io import guard_output, save
 from ..lattices import LATTICES, lattice
 from ..packing import Material
 
@@ -25,6 +25,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    guard_output(args.output, kind="hdf5")
     pk = lattice(args.kind, args.cells, args.diameter, args.overlap, MATERIALS[args.material](),
                  primitive=args.primitive)
     save(args.output, pk)

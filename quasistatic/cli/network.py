@@ -24,9 +24,12 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from ..contacts import find_contacts
+    from ..io import guard_outputs
     from ..laws import is_frictionless
     from ..network import contact_graph, network_summary, write_graphml
 
+    guard_outputs({"--graphml": (args.graphml, "graphml"), "--plot": args.plot, "--slice": args.slice},
+                  inputs=[args.file])
     packing = packing_from_args(args)
     contacts = find_contacts(packing)
     graph = contact_graph(packing, contacts, frictionless=is_frictionless(packing.material.law))

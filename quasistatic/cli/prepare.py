@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from ._md import add_run_arguments, best_state_saved, checkpoint_path, md_settings
+from ._md import add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, md_settings
 
 
 def add_parser(subparsers) -> None:
@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--max-inertial-times", type=float, default=None,
                    help="give up a phase after this many inertial times sqrt(m/(P d)) (default 3000)")
     add_run_arguments(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=locked_outputs(run))
 
 
 def settings_from_args(args):

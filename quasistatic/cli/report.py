@@ -15,8 +15,14 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from ..io import guard_outputs
     from ..study import write_report
 
+    out = Path(args.out) if args.out else Path(args.folder) / "report.md"  # and its numbers, <stem>.json
+    guard_outputs({"-o/--out": (out, "text"), "-o/--out (numbers)": (out.with_name(f"{out.stem}.json"), "text")},
+                  inputs=sorted(Path(args.folder).glob("*.h5")))
     path = write_report(args.folder, args.out, quiet=args.quiet)
     print(f"report written to {path}")
     return 0

@@ -29,12 +29,15 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..io import guard_output, output_lock
     from ..study import run_study
 
     if args.seeds < 1:
         raise InputError(f"--seeds: give at least 1, got {args.seeds}")
-    files = run_study(args.out, n=args.n, seeds=range(1, args.seeds + 1),
-                      states=[s for s in args.states.split(",") if s.strip()], pressures=_floats(args.pressures),
-                      quiet=args.quiet, md_progress=args.md_progress and not args.quiet)
+    guard_output(args.out, kind="folder", option="-o/--out")
+    with output_lock(args.out):  # a second study of the same folder fails at once
+        files = run_study(args.out, n=args.n, seeds=range(1, args.seeds + 1),
+                          states=[s for s in args.states.split(",") if s.strip()], pressures=_floats(args.pressures),
+                          quiet=args.quiet, md_progress=args.md_progress and not args.quiet)
     print(f"{len(files)} file(s) in {args.out}/. Next: quasistatic report {args.out}")
     return 0

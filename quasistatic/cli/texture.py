@@ -25,8 +25,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..io import guard_output
     from ..texture import texture
 
+    if args.plot:
+        guard_output(args.plot, inputs=[args.file], option="--plot")
     packing = packing_from_args(args)
     tex = texture(packing, axis=args.axis, bins=args.bins, which="all" if args.all_contacts else "backbone")
     if args.plot:

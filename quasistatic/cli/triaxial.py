@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ._common import positive_list
-from ._md import add_run_arguments, best_state_saved, checkpoint_path, read_start
+from ._md import add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, read_start
 
 
 def add_parser(subparsers) -> None:
@@ -41,7 +41,7 @@ def add_parser(subparsers) -> None:
                    help="draw the curves against eps_a (q/P, eps_v, Phi, z*, <n3^2>, <n3^4>); with saved states "
                         "also OUT-texture.png (P(cos theta) along the path) and, with moduli, OUT-moduli.png")
     add_run_arguments(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=locked_outputs(run))
 
 
 def check_rate_options(args) -> None:
@@ -71,6 +71,9 @@ def run(args) -> int:
         from ..plots import check_picture_path
 
         check_picture_path(args.plot, "--plot")  # before the test, not after it
+        plot = Path(args.plot)  # and the texture and moduli pictures drawn next to it (_plots)
+        io.guard_outputs({"--plot": plot, **{f"--plot ({k})": plot.with_name(f"{plot.stem}-{k}{plot.suffix}")
+                                             for k in ("texture", "moduli")}}, inputs=[args.file])
     save_at = positive_list(args.save_at, "--save-at") if args.save_at else []
     pack = read_start(args.file, index=args.index)
     out = Path(args.output)

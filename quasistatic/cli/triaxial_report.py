@@ -74,6 +74,7 @@ def run(args) -> int:
         if value:
             check_picture_path(value, option)
     files = _inputs(args.files)
+    io.guard_outputs({"--plot": args.plot, "--dilatancy-plot": args.dilatancy_plot}, inputs=files.values())
     window = _window(args.window)
     if args.start is not None and not (0 <= args.start < 1):
         raise InputError(f"--from must lie in [0, 1), got {args.start}")
