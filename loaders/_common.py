@@ -33,24 +33,60 @@ class LoaderWarning(UserWarning):
 _BOMS = ((b"\xef\xbb\xbf", "utf-8"), (b"\xff\xfe", "utf-16-le"), (b"\xfe\xff", "utf-16-be"))
 
 
+#: Memory a reader needs per byte of text, at the least (lines, tokens, arrays: about 10
+#: measured): a file whose text needs more than is available is refused before it is read.
+TEXT_MEMORY_FACTOR = 4
+_CHUNK = 64 << 20
+
+
+def _require_text_memory(path: Path, nbytes: int) -> None:
+    from quasistatic.resources import require_memory
+    require_memory(TEXT_MEMORY_FACTOR * nbytes, f"reading {path} ({nbytes / 2**20:.4g} MiB of text)",
+                   "split the file (one frame per file) or read it on a machine with more memory")
+
+
+def _read_all(path: Path, fh) -> bytes:
+    """The rest of ``fh`` in chunks, the memory checked as they come (a pipe or a gzip stream
+    does not tell its size in advance)."""
+    parts, total = [], 0
+    while chunk := fh.read(_CHUNK):
+        parts.append(chunk)
+        total += len(chunk)
+        _require_text_memory(path, total)
+    return b"".join(parts)
+
+
 def read_bytes(path, limit: int | None = None) -> bytes:
     """The bytes of ``path``, gzip-compressed or not (at most ``limit`` of the content).
 
     The one opener of every text reader (and of format detection): a missing file, a
-    directory or corrupt gzip data is a FileFormatError naming the file.
+    directory or corrupt gzip data is a FileFormatError naming the file; a whole file whose
+    text would not fit in memory (a huge file, a gzip bomb, an endless pipe) a ResourceError,
+    before it does.
     """
+    import os
+    import stat
+
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            data = fh.read() if limit is None else fh.read(limit)
+            regular = stat.S_ISREG(os.fstat(fh.fileno()).st_mode)
+            if limit is None and regular:
+                _require_text_memory(path, os.fstat(fh.fileno()).st_size)
+            data = fh.read(2 if limit is None else limit)
+            gz = data[:2] == b"\x1f\x8b"
+            if limit is None and not gz:
+                data += fh.read() if regular else _read_all(path, fh)
     except FileNotFoundError:
         raise FileFormatError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise FileFormatError(f"{path}: is a directory, not a file") from None
-    if data[:2] == b"\x1f\x8b":
+    if gz:
+        if not regular:
+            raise FileFormatError(f"{path}: gzip data from a pipe: decompress it first, or give the .gz file")
         try:
             with gzip.open(path, "rb") as fh:
-                data = fh.read() if limit is None else fh.read(limit)
+                data = fh.read(limit) if limit is not None else _read_all(path, fh)
         except (OSError, EOFError, zlib.error) as exc:
             raise FileFormatError(f"{path}: corrupt gzip data ({exc})") from None
     return data
@@ -381,6 +417,23 @@ def parse_box(value) -> Box:
     if len(nums) == 9:
         return make_box(np.array(nums).reshape(3, 3).T)
     raise InputError(f"box={value!r}: expected 1, 3 or 9 numbers, got {len(nums)}")
+
+
+def box_option(tf: TextFile, box, file_matrix, file_line: int | None):
+    """(cell matrix, 1-based line or None) of a file whose cell the ``box=`` option may give.
+
+    The option wins (docs/loaders.md); when the file has a cell too and the two differ, a
+    :class:`LoaderWarning` says so, naming the line, rather than the file's cell being
+    dropped unsaid.  Without the option: the file's cell (None if it has none).
+    """
+    if box is None:
+        return file_matrix, file_line
+    h = parse_box(box).matrix
+    if file_matrix is not None and not np.allclose(h, file_matrix, rtol=1e-9, atol=0):
+        import warnings
+        warnings.warn(f"{tf.path}: the box= option {h.T.ravel().tolist()} replaces the different cell "
+                      f"{np.asarray(file_matrix).T.ravel().tolist()} of line {file_line}", LoaderWarning, stacklevel=4)
+    return h, None
 
 
 def make_material(law=None, density=None, file_density=None, name=None) -> Material:

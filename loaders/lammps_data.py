@@ -96,8 +96,6 @@ def read(path, *, units=None, law=None, density=None, atom_style=None) -> Packin
         raise tf.error(None, "empty file")
     title = tf.lines[0]
     m = re.search(r"units\s*=\s*(\w+)", title)
-    if m and units is not None and m.group(1).lower() != str(units).lower():
-        raise tf.error(1, f"the title says units = {m.group(1)} but units={units!r} was given")
     u = file_units(tf, m.group(1) if m else None, 1, units)
     head, k = _header(tf)
     for key in ("atoms", "xlo xhi", "ylo yhi", "zlo zhi"):

@@ -57,8 +57,6 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
     tf = TextFile(path)
     k, start = pick_frame(tf, frame, timestep)
     hdr = read_frame_header(tf, start, "ATOMS")
-    if hdr.units is not None and units is not None and hdr.units.lower() != str(units).lower():
-        raise tf.error(start + 1, f"the dump says units {hdr.units!r} but units={units!r} was given")
     u = file_units(tf, hdr.units, hdr.units_line, units)
     cols = hdr.columns
     if hdr.count == 0:

@@ -24,7 +24,7 @@ from quasistatic.errors import InputError
 from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import TextFile, build_packing, fmt17, make_material, parse_box, source_metadata
+from ._common import TextFile, box_option, build_packing, fmt17, make_material, parse_box, source_metadata
 from .units import get_units
 
 _BOX = re.compile(r"^#\s*box\b[:=]?\s*(.*)$", re.I)
@@ -65,9 +65,7 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
                 origin = np.array([tf.parse(t, k, "origin") for t in vals])
             continue
         data_lines.append(k)
-    if box is not None:
-        box_m = parse_box(box).matrix
-        box_line = None
+    box_m, box_line = box_option(tf, box, box_m, box_line)
     if box_m is None:
         raise tf.error(None, "no cell: add a header line '# box Lx Ly Lz' or give box=... (--box)")
     if not data_lines:

@@ -34,8 +34,8 @@ import numpy as np
 from quasistatic.errors import InputError
 from quasistatic.packing import ContactForces, Packing
 
-from ._common import (TextFile, atom_index, build_packing, check_coverage, check_unique_ids, check_unique_pairs, file_units,
-                      finite_rows, make_material, parse_box, source_metadata, source_of)
+from ._common import (TextFile, atom_index, box_option, build_packing, check_coverage, check_unique_ids, check_unique_pairs, file_units,
+                      finite_rows, make_material, source_metadata, source_of)
 
 SPHERE_FORMATS = {"x_y_z_r": ["x", "y", "z", "r"], "x_y_z_r_matid": ["x", "y", "z", "r", "matId"],
                   "id_x_y_z_r_matid": ["id", "x", "y", "z", "r", "matId"], "id_x_y_z_r": ["id", "x", "y", "z", "r"]}
@@ -113,15 +113,15 @@ def read(path, *, box=None, units=None, law=None, density=None, unwrapped=False)
     names = SPHERE_FORMATS[fmt]
     u = file_units(tf, keys["units"][0].strip() or None if "units" in keys else None,
                    keys["units"][1] + 1 if "units" in keys else None, units)
-    if box is not None:
-        h, box_line = parse_box(box).matrix, None
-    elif "hsize" in keys:
+    h = box_line = None
+    if "hsize" in keys:
         text, k = keys["hsize"]
         vals = [tf.parse(t, k, "hSize") for t in text.replace(",", " ").split()]
         if len(vals) != 9:
             raise tf.error(k + 1, f"hSize: expected 9 numbers, found {len(vals)}")
         h, box_line = np.array(vals).reshape(3, 3), k + 1
-    else:
+    h, box_line = box_option(tf, box, h, box_line)
+    if h is None:
         raise tf.error(None, "no periodic cell: add '# hSize h11 ... h33' (O.cell.hSize) or give box=...")
     vals = _rows(tf, data, names)
     col = {n: vals[:, c] for c, n in enumerate(names)}
@@ -132,6 +132,10 @@ def read(path, *, box=None, units=None, law=None, density=None, unwrapped=False)
         order = np.argsort(ids, kind="stable")
     else:
         order = np.arange(len(ids))
+    if "matId" in col and len(np.unique(col["matId"])) > 1:  # one material per packing, as for LAMMPS densities
+        r = int(np.argmax(col["matId"] != col["matId"][0]))
+        raise tf.error(int(rows[r]), f"matId {col['matId'][r]:g} differs from the {col['matId'][0]:g} of line {rows[0]}: "
+                                     "a packing has one material")
     file_density = None
     if "density" in keys:
         file_density = tf.parse(keys["density"][0].split()[0] if keys["density"][0].split() else "",
@@ -153,9 +157,11 @@ def read(path, *, box=None, units=None, law=None, density=None, unwrapped=False)
 def read_forces(path, packing: Packing, *, units=None) -> ContactForces:
     """Contact forces of ``packing`` from a YADE interactions export (module docstring)."""
     tf = TextFile(path)
-    (fmt, _), keys, data = _scan(tf)
+    (fmt, layout), keys, data = _scan(tf)
     if fmt != INTERACTION_FORMAT:
         raise tf.error(1, f"not a YADE interactions file (format {fmt!r}, expected {INTERACTION_FORMAT!r})")
+    if layout and layout != "_".join(INTERACTION_COLUMNS).lower():  # another column order would be misread
+        raise tf.error(1, f"interactions layout {layout!r} not supported; expected {'_'.join(INTERACTION_COLUMNS)}")
     if units is None and "units" not in keys:
         units = source_of(packing).get("units")
     u = file_units(tf, keys["units"][0].strip() or None if "units" in keys else None,

@@ -178,6 +178,11 @@ CASES = [
     Case("local-one-missing-warns", lambda t: {"d": copy(t, "hm.dump"), "f": put(
         t, "m1.local", local_with(local_rows()[1:]))},
          ["info", "{d}", "--forces", "{f}"], ("m1.local",), rc=0, warning=("m1.local", "480 of the 481", "1 missing")),
+    Case("box-option-replaces-the-file-cell-warns", lambda t: {"f": fixed_width_plain(t, "p.txt")},
+         ["info", "{f}", "--box", "0.0065"], ("p.txt",), rc=0, warning=("p.txt", "replaces the different cell", "line 1")),
+    Case("box-option-replaces-the-yade-cell-warns", lambda t: {"f": copy(t, "yade_spheres.txt")},
+         ["info", "{f}", "--box", "0.00521", "0.00519", "0.00521"], ("yade_spheres.txt",), rc=0,
+         warning=("replaces the different cell", "line 3")),
     # 4. cut in the middle of the last number (no final end-of-line)
     Case("dump-cut-mid-number", cut_bytes("hm.dump", 8), ["info", "{f}"],
          ("hm.dump", "end-of-line", "cut short", "'-4.07627829602'"), line=225),
@@ -384,8 +389,21 @@ CALLS = [
                                                                + sample("hm.local")[2:])},
          lambda f: loaders.read_forces(f["f"], _hm(), units="si"), FileFormatError, ("u.local", "says units 'cgs'", "units='si'"),
          line=4),
+    Call("dump-units-contradict-option", lambda t: {"f": put(t, "u.dump", sample("hm.dump")[:2] + ["ITEM: UNITS", "si"]
+                                                              + sample("hm.dump")[2:])},
+         lambda f: loaders.read(f["f"], units="cgs"), FileFormatError, ("u.dump", "says units 'si'", "units='cgs'"), line=4),
+    Call("data-units-contradict-option", lambda t: {"f": put(t, "u.data", [sample("hm.data")[0] + ", units = cgs"]
+                                                              + sample("hm.data")[1:])},
+         lambda f: loaders.read(f["f"], units="si"), FileFormatError, ("u.data", "says units 'cgs'"), line=1),
     Call("dump-nan-token", lambda t: {"f": put(t, "n.dump", dump_rows(lambda r: [set_field(r[0], 4, "NaN")] + r[1:]))},
          lambda f: loaders.read(f["f"]), FileFormatError, ("n.dump", "column x: non-finite value 'NaN'"), line=10),
+    Call("yade-two-materials", lambda t: {"f": put(t, "m.txt", (lambda ln: ln[:9] + [ln[9][:-1] + "1"] + ln[10:])(
+        sample("yade_spheres.txt")))},
+         lambda f: loaders.read(f["f"]), FileFormatError, ("m.txt", "matid 1 differs", "one material"), line=10),
+    Call("yade-interactions-other-layout", lambda t: {"f": put(t, "l.txt", [
+        "#format yade_interactions id1_id2_fn_nx_ny_nz_fsx_fsy_fsz"] + sample("yade_interactions.txt")[1:])},
+         lambda f: loaders.read_forces(f["f"], loaders.read(DATA / "yade_spheres.txt")), FileFormatError,
+         ("l.txt", "layout", "not supported"), line=1),
     Call("plain-degenerate-box-option", lambda t: {"f": fixed_width_plain(t, "p.txt")},
          lambda f: loaders.read(f["f"], box=[1e-2, 0, 0, 1e-2, 0, 0, 0, 0, 1e-2]), InputError, ("non-degenerate",)),
 ]
@@ -509,3 +527,21 @@ def test_every_truncation_of_a_lammps_file_is_refused(cut, which):
 
 
 _HM = loaders.read(DATA / "hm.dump")
+
+
+@pytest.mark.parametrize("gz", [False, True])
+def test_text_larger_than_memory_is_refused_before_reading(tmp_path, monkeypatch, capsys, gz):
+    """A file whose text would not fit in memory (or a gzip bomb) is a ResourceError naming
+    it, before it is read, not an OOM kill; the CLI says so in one line (exit status 2)."""
+    import gzip
+
+    import quasistatic.resources as res
+    from quasistatic.errors import ResourceError
+    data = (DATA / "hm.dump").read_bytes()
+    f = put_bytes(tmp_path, "big.dump" + (".gz" if gz else ""), gzip.compress(data) if gz else data)
+    monkeypatch.setattr(res, "available_memory", lambda: 3 * len(data))
+    with pytest.raises(ResourceError, match=r"big\.dump.* MiB of text"):
+        loaders.read(f, format="lammps_dump")
+    assert main(["info", str(f), "--format", "dump"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "more than the" in err
