@@ -98,6 +98,12 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
         radii = 0.5 * col(["diameter"])[:, 0]
     types = tf.integers(col(["type"])[:, 0], hdr.first_row, "type") if "type" in cols else None
     masses = col(["mass"])[:, 0] * u.mass if "mass" in cols else None
+    if types is not None and (types < 1).any():  # LAMMPS types start at 1
+        k = int(np.argmax(types < 1))
+        raise tf.error(int(rows[k]), f"column type: {int(types[k])} must be 1 or more")
+    if masses is not None and not (masses > 0).all():
+        k = int(np.argmax(~(masses > 0)))
+        raise tf.error(int(rows[k]), f"column mass: {float(masses[k] / u.mass)!r} must be positive")
     factors = {"velocity": u.velocity, "force": u.force, "torque": u.torque, "omega": 1.0 / u.time}
     vectors = {}
     for name, names in VECTORS.items():

@@ -395,6 +395,10 @@ CALLS = [
     Call("data-units-contradict-option", lambda t: {"f": put(t, "u.data", [sample("hm.data")[0] + ", units = cgs"]
                                                               + sample("hm.data")[1:])},
          lambda f: loaders.read(f["f"], units="si"), FileFormatError, ("u.data", "says units 'cgs'"), line=1),
+    Call("dump-type-zero", lambda t: {"f": put(t, "t0.dump", dump_rows(lambda r: r[:2] + [set_field(r[2], 1, "0")] + r[3:]))},
+         lambda f: loaders.read(f["f"]), FileFormatError, ("t0.dump", "column type: 0 must be 1 or more"), line=12),
+    Call("dump-mass-negative", lambda t: {"f": put(t, "m.dump", dump_rows(lambda r: r[:2] + [set_field(r[2], 3, "-1e-6")] + r[3:]))},
+         lambda f: loaders.read(f["f"]), FileFormatError, ("m.dump", "column mass: -1e-06 must be positive"), line=12),
     Call("dump-nan-token", lambda t: {"f": put(t, "n.dump", dump_rows(lambda r: [set_field(r[0], 4, "NaN")] + r[1:]))},
          lambda f: loaders.read(f["f"]), FileFormatError, ("n.dump", "column x: non-finite value 'NaN'"), line=10),
     Call("yade-two-materials", lambda t: {"f": put(t, "m.txt", (lambda ln: ln[:9] + [ln[9][:-1] + "1"] + ln[10:])(
