@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import gzip
 import math
+import os
+import stat
 import zlib
 from dataclasses import replace
 from pathlib import Path
@@ -64,9 +66,6 @@ def read_bytes(path, limit: int | None = None) -> bytes:
     text would not fit in memory (a huge file, a gzip bomb, an endless pipe) a ResourceError,
     before it does.
     """
-    import os
-    import stat
-
     path = Path(path)
     try:
         with open(path, "rb") as fh:
