@@ -94,7 +94,7 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
     from quasistatic.contacts import find_contacts
     from quasistatic.elasticity import isotropic_projection
     from quasistatic.io import load
-    from quasistatic.reduction import reduce_dofs, reduced_solver
+    from quasistatic.reduction import is_symmetric, reduce_dofs, reduced_solver
 
     t0 = time.perf_counter()
     packing = load(path)
@@ -131,8 +131,7 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
         with Stage(stages, "factorization"):
             q = reduction.Q
             kr = (q.T @ system.K @ q).tocsr()
-            asym = kr - kr.T
-            symmetric = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
+            symmetric = is_symmetric(kr)
             ks = kr if symmetric else 0.5 * (kr + kr.T)
         red_mod.factorize = real_factorize
         stages["factorization"].update(factor_seconds=0.0, qtkq_seconds=stages["factorization"]["seconds"])

@@ -55,7 +55,7 @@ def main():
     import make_packings as mk
     from quasistatic.assembly import assemble
     from quasistatic.contacts import find_contacts
-    from quasistatic.reduction import reduce_dofs
+    from quasistatic.reduction import is_symmetric, reduce_dofs
 
     p = mk.load_or_make(args.n, tiled=args.tiled or None)
     c = find_contacts(p)
@@ -66,9 +66,7 @@ def main():
     def qtkq():
         q = r.Q
         kr = (q.T @ s.K @ q).tocsr()
-        asym = kr - kr.T
-        sym = asym.nnz == 0 or abs(asym).max() <= 1e-14 * abs(kr).max()
-        return kr if sym else 0.5 * (kr + kr.T)
+        return kr if is_symmetric(kr) else 0.5 * (kr + kr.T)
 
     ks = sp.csc_matrix(step(rec, "qtkq_and_symmetry", qtkq, args.repeats))
     for o in ("amd", "metis", "nesdis", "default"):

@@ -15,7 +15,6 @@ from .backbone import rattlers
 from .contacts import Contacts, find_contacts
 from .errors import InputError
 from .laws import is_frictionless
-from .packing import Packing
 
 
 def grain_forces(contacts: Contacts, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -132,6 +132,7 @@ class StabilityResult:
     near_contacts: int = 0
     force_residual: float = float("nan")
     notes: tuple = ()
+    symmetric: bool = True  # K_r symmetric to rounding (quasistatic.reduction.is_symmetric)
 
     @property
     def is_stable(self) -> bool:
@@ -608,6 +609,7 @@ def stability(
         condition=float(condition), force_unknowns=n_force, equations=n_eq, kinematic_modes=n_kin,
         hyperstaticity=int(h), coordination_backbone=float(zstar), isostaticity=iso,
         zero_force_contacts=zero_force, near_contacts=int(near), force_residual=fres, notes=tuple(notes),
+        symmetric=st.is_symmetric,
     )
 
 

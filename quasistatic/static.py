@@ -27,7 +27,6 @@ from __future__ import annotations
 import time
 from functools import cached_property
 
-import numpy as np
 import scipy.sparse as sp
 
 from .assembly import SLIDING_MODES, StiffnessSystem, assemble

@@ -35,7 +35,6 @@ from .backbone import backbone_contacts, rattlers
 from .contacts import Contacts, find_contacts
 from .errors import InputError
 from .laws import is_frictionless
-from .packing import Packing
 
 __all__ = [
     "Texture", "texture", "texture_from_normals", "fabric_tensors", "deviatoric_fabric",

@@ -72,7 +72,7 @@ def format_result(res, name: str) -> str:
     """The readable report: verdict, reliability, zero modes, lowest eigenvalues, counting."""
     z = res.zero_modes
     law = "frictionless" if res.frictionless else "frictional"
-    sym = (f"symmetric part judged, asymmetry {res.asymmetry:.1e}" if res.asymmetry > 1e-12 else "K symmetric")
+    sym = (f"symmetric part judged, asymmetry {res.asymmetry:.1e}" if not res.symmetric else "K symmetric")
     lines = [
         f"{name}: {res.n_particles} grains, {res.n_contacts} contacts ({law}), "
         f"{res.n_rattlers} rattlers, {res.n_unknowns} reduced unknowns",
