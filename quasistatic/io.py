@@ -228,7 +228,7 @@ def guard_output(path, *, inputs=(), kind: str | None = None, option: str = "-o/
                              "the input: choose another output name")
     try:
         st = os.stat(path)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # nothing there to destroy (the writer says why it cannot write)
         return path
     except OSError as exc:
         raise InputError(f"{option} {path}: cannot be checked ({exc.strerror})") from None
@@ -457,6 +457,8 @@ def _open_checked(path) -> "h5py.File":
     path = Path(path)
     if not path.exists():
         raise FileFormatError(f"{path}: no such file")
+    if path.is_file() and path.stat().st_size == 0:
+        raise FileFormatError(f"{path}: empty file")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
