@@ -32,6 +32,7 @@ from quasistatic.elasticity import elastic_tensor
 from quasistatic.lattices import random_packing
 from quasistatic.md import prepare_state
 from quasistatic.packing import Material
+from quasistatic.pathsolve import PathSolver
 from quasistatic.reduction import reduce_dofs, reduced_solver
 from quasistatic.stability import stability
 from quasistatic.static import StaticSystem, static_system
@@ -80,6 +81,9 @@ def test_added_rattlers_leave_moduli_and_stability_unchanged(which, request):
     s0, s1 = stability(st0), stability(st1)
     assert s1.verdict == s0.verdict == "stable"
     assert s1.margin == pytest.approx(s0.margin, rel=1e-10, abs=1e-14)
+    # path solves see the same backbone (a fresh CHOLMOD state is exact)
+    path = PathSolver(method="cholmod", reuse="factor")
+    assert np.abs(elastic_tensor(more, solver=path).voigt - r0.voigt).max() <= 1e-10 * scale
     # teeth: holding the rattlers fixed with their contacts kept changes C by far more
     assert np.abs(_fixed_rattler_tensor(more) - r0.voigt).max() > 1e-3 * scale
 
