@@ -10,7 +10,7 @@ STAMP   := $(VENV)/.installed
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PKGS := libsuitesparse-dev libopenblas0-pthread
 
-.PHONY: setup demo test validate bench clean system-packages
+.PHONY: setup demo test validate clean system-packages
 
 setup: $(STAMP)
 
@@ -36,9 +36,6 @@ test: setup
 
 validate: setup
 	$(BIN)/python -m pytest -q -m slow
-
-bench: setup
-	$(BIN)/python benchmarks/run_all.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
