@@ -88,3 +88,8 @@ class OutputError(QuasistaticError, OSError):
 
     The message names the file; the previous file of that name, if any, is left intact.
     """
+
+
+class FileWarning(UserWarning):
+    """A note about the files of a run that the user should see: a stale temporary file of
+    a killed writer removed.  The CLI shows it as one line."""

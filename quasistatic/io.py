@@ -13,8 +13,12 @@ Schema (version 1, documented in docs/hdf5.md)::
     /results/<name>         optional: attrs json (JSON text of the result dict)
 
 Files are written to a temporary file in the same folder, then renamed: a crash never
-leaves a half-written file.  A file that is not ours, is truncated, or has a newer schema
-raises :class:`FileFormatError` naming the file.
+leaves a half-written file (:func:`atomic_path`, which also removes the stale temporaries of
+killed writers and turns a full disk into OutputError).  A file that is not ours, is
+truncated, has a newer schema or a malformed attribute raises :class:`FileFormatError`
+naming the file.  The CLI checks its outputs with :func:`guard_outputs` (never an input,
+never a file of another kind) and locks those of long runs with :func:`output_lock`
+(docs/hdf5.md, docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ import numpy as np
 
 from . import __version__
 from .box import Box
-from .errors import FileFormatError, InputError, OutputError
+from .errors import FileFormatError, FileWarning, InputError, OutputError
 from .packing import ContactForces, Material, Packing
 
 FORMAT = "quasistatic"
@@ -113,7 +117,7 @@ def clean_stale_temporaries(path) -> list[Path]:
             continue
         removed.append(tmp)
         warnings.warn(f"{path}: removed {tmp.name} ({size} bytes), a temporary file left by an interrupted "
-                      f"write ({why})", stacklevel=3)
+                      f"write ({why})", FileWarning, stacklevel=2)
     return removed
 
 

@@ -401,9 +401,9 @@ def _dead_pid() -> int:
     return p.pid
 
 
-def test_stale_temporaries_of_a_killed_writer_are_removed(tmp_path):
+def test_stale_temporaries_of_a_killed_writer_are_removed(tmp_path, capsys):
     """A writer killed by SIGKILL inside atomic_path leaves .NAME.<pid>-<host>.<random>.tmp;
-    the next write of the same output removes it and says so."""
+    the next write of the same output removes it and says so (the CLI: one line)."""
     out = tmp_path / "p.h5"
     code = ("import os, sys; from quasistatic import io\n"
             "with io.atomic_path(sys.argv[1]) as tmp:\n"
@@ -412,8 +412,10 @@ def test_stale_temporaries_of_a_killed_writer_are_removed(tmp_path):
     assert r.returncode == -9
     left = list(tmp_path.glob(".p.h5.*.tmp"))
     assert len(left) == 1 and not out.exists()
-    with pytest.warns(UserWarning, match=r"removed \.p\.h5\..*\.tmp \(4000 bytes\).*interrupted write"):
-        io.save(out, lattice("fcc", 2))
+    assert main([*LATTICE, "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith(f"quasistatic lattice: note: {out}: removed {left[0].name} (4000 bytes), a temporary "
+                          "file left by an interrupted write (its writer, process ") and err.count("\n") == 1
     assert sorted(x.name for x in tmp_path.iterdir()) == ["p.h5"]
 
 

@@ -12,6 +12,7 @@ import importlib
 import os
 import signal
 import sys
+import warnings
 
 from .. import __version__
 from ..errors import QuasistaticError
@@ -69,7 +70,7 @@ def _main(argv) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        return int(_run(args) or 0)
     except (QuasistaticError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         if args.traceback:
             raise
@@ -84,6 +85,24 @@ def _main(argv) -> int:
     except KeyboardInterrupt:
         print(f"quasistatic {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _run(args):
+    """``args.func(args)``, with the library's notes about files (errors.FileWarning) shown as
+    one line each, ``quasistatic COMMAND: note: ...``; other warnings as Python shows them."""
+    from ..errors import FileWarning
+
+    with warnings.catch_warnings():
+        default = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, FileWarning):
+                print(f"quasistatic {args.command}: note: {message}", file=sys.stderr)
+            else:
+                default(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return args.func(args)
 
 
 if __name__ == "__main__":  # pragma: no cover
