@@ -59,7 +59,13 @@ def run_cli(argv, capsys) -> tuple[int, str, str]:
 CASES = [
     # §3 physics: the contact law's range, non-finite derived quantities
     ("compress-beyond-law", ["compress", "IN3", "--pressures", "1e12", "--quiet", "-o", "OUT"],
-     ["contact overlap", "exceeds the validity limit 0.05", "P = ", "target 1e+12 Pa"]),
+     ["md phase 'compress 1e+12'", "target pressure 1e+12 Pa is beyond the contact law", "limit 0.05"]),
+    ("compress-at-law-limit", ["compress", "IN3", "--pressures", "1.2e9", "--quiet", "-o", "OUT"],
+     ["contact overlap h/(R_i+R_j) = 0.05", "exceeds the validity limit 0.05", "at P = ", "target 1.2e+09 Pa"]),
+    ("prepare-beyond-law", ["prepare", "--n", "20", "--pressure", "1e12", "--quiet", "-o", "OUT"],
+     ["md phase 'compact'", "target pressure 1e+12 Pa is beyond the contact law"]),
+    ("triaxial-beyond-law", ["triaxial", "IN3", "--pressure", "1e11", "--to", "0.1", "--inertia-number", "1e-3",
+                             "--quiet", "-o", "OUT"], ["target pressure 1e+11 Pa is beyond the contact law"]),
     ("lattice-diameter-1e300", ["lattice", "fcc", "--diameter", "1e300", "-o", "OUT"],
      ["diameter 1e+300", "not a finite positive number"]),
     ("lattice-diameter-1e-300", ["lattice", "fcc", "--diameter", "1e-300", "-o", "OUT"],
@@ -179,6 +185,21 @@ def test_md_overlap_limit_is_the_analysis_limit():
     from quasistatic.md import protocol
 
     assert protocol.MAX_RELATIVE_OVERLAP is MAX_RELATIVE_OVERLAP
+
+
+def test_target_pressure_precheck_bound():
+    """The up-front refusal is sure: at the bound the mean force's overlap is the limit, and
+    an FCC (Φ z = 8.9, the least mean force per P d² of any packing is lower) still fits at
+    the pressures it lets through."""
+    from quasistatic.laws import HertzMindlin
+    from quasistatic.md.protocol import MEAN_FORCE_FLOOR, check_target_pressure
+
+    law, d = HertzMindlin(), 1e-3
+    p_max = float(law.normal_force(MAX_RELATIVE_OVERLAP * d, 0.25 * d)) / (MEAN_FORCE_FLOOR * d * d)
+    check_target_pressure(law, 0.999 * p_max, d, "x")
+    with pytest.raises(LawValidityError, match="target pressure"):
+        check_target_pressure(law, 1.001 * p_max, d, "x")
+    assert MEAN_FORCE_FLOOR < math.pi / (0.9 * 14)
 
 
 # ------------------------------------------------------------------- settings, laws, lists

@@ -341,6 +341,27 @@ def check_law_validity(eng: Engine, c: Check, phase: str, target: float, strain:
     )
 
 
+#: lower bound of the mean contact force over P ⟨d⟩²: ⟨F⟩ = π ⟨d⟩² P / (Φ z) to first order,
+#: and Φ z stays below ~12.6 (Φ < 0.9, z < 14) in any packing within the law's overlaps
+MEAN_FORCE_FLOOR = 0.2
+
+
+def check_target_pressure(law: Law, pressure: float, diameter: float, phase: str) -> None:
+    """Refuse up front a target ``pressure`` that no packing of grains of mean ``diameter``
+    can carry within the law: even the least mean contact force it implies
+    (MEAN_FORCE_FLOOR × P d²) would overlap beyond MAX_RELATIVE_OVERLAP.  (A compaction
+    towards it would cross the limit within one check interval, or collapse the cell.)
+    Targets nearer the limit are caught by :func:`check_law_validity` during the run."""
+    rel = float(law.overlap_for_force(MEAN_FORCE_FLOOR * pressure * diameter**2, 0.25 * diameter)) / diameter
+    if not rel <= MAX_RELATIVE_OVERLAP:
+        raise LawValidityError(
+            f"md phase {phase!r}: target pressure {pressure:.3g} Pa is beyond the contact law "
+            f"({law.name}): a mean contact force of {MEAN_FORCE_FLOOR:g} P d^2 alone would overlap by "
+            f"h/(R_i+R_j) = {rel:.3g}, above the validity limit {MAX_RELATIVE_OVERLAP:g}; lower the pressure or use a "
+            "stiffer material", overlap=rel, pressure=math.nan, target=pressure,
+        )
+
+
 def _rng(seed):
     return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
@@ -403,6 +424,7 @@ def _pressure_phase(run: Run, name: str, pressure: float, law: Law, zeta: float,
     if done < 0:
         return None
     eng = run.engine
+    check_target_pressure(law, pressure, eng.mean_diameter, name)
     ti = eng.inertial_time(pressure)
     if setup:
         eng.set_law(law)

@@ -34,7 +34,7 @@ from ..laws import is_frictionless
 from ..packing import Packing
 from . import _kernels as K
 from .engine import Check, Engine, _Pairs
-from .protocol import Criteria, Run, Settings, _dt, _tau, check_law_validity, compact
+from .protocol import Criteria, Run, Settings, _dt, _tau, check_law_validity, check_target_pressure, compact
 
 AXIAL = 2  # 0-based index of the axial axis (axis 3)
 LATERAL = (0, 1)
@@ -472,6 +472,7 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
         raise InputError(f"zeta must lie in [0, 1), got {zeta!r}")
     _rectangular(packing, "the triaxial test")
     law = packing.material.law
+    check_target_pressure(law, pressure, 2.0 * float(packing.radii.mean()), "triaxial")
     probe = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()))
     rate, inertia = _axial_rate(probe, pressure, strain_rate, inertia_number)
     meta = {"triaxial": True, "pressure": pressure, "strain_rate": rate, "to": to, "save_at": points, "zeta": zeta,
