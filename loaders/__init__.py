@@ -153,10 +153,13 @@ def read(path, format: str | None = None, *, forces=None, forces_format: str | N
 def read_forces(path, packing: Packing, format: str | None = None, **options) -> ContactForces:
     """ContactForces for ``packing`` from a force file (LAMMPS local dump, YADE interactions)."""
     name = detect(path) if format is None else _lookup(format).name
+    forces_formats = ", ".join(n for n, f in FORMATS.items() if f.read_forces)
+    if name == "quasistatic":
+        raise InputError(f"{path}: a quasistatic HDF5 file, not a force file (expected one of {forces_formats}); "
+                         "a packing saved by quasistatic carries its contact forces already")
     fmt = FORMATS[name]
     if fmt.read_forces is None:
-        raise InputError(f"{path}: format {name} holds no contact forces (expected one of "
-                         f"{', '.join(n for n, f in FORMATS.items() if f.read_forces)})")
+        raise InputError(f"{path}: format {name} holds no contact forces (expected one of {forces_formats})")
     options = {k: v for k, v in options.items() if v is not None}
     return _call(fmt.read_forces, f"format {name}", path, packing, **options)
 

@@ -92,10 +92,7 @@ INVOCATIONS = {
 
 HOSTILE = ("missing", "empty", "binary", "truncated")
 #: Cases that fail today, by test id, with the reason (strict: they must be removed once fixed).
-KNOWN_BUGS = {
-    f"{cmd}-2-truncated.local": "loaders.read_forces: an HDF5 file given as --forces raises KeyError 'quasistatic'"
-    for cmd in ("convert", "info")
-}
+KNOWN_BUGS: dict = {}
 #: Parameters that name files (by dest), and metavars that say so: the table must cover them.
 _PATH_DESTS = {"file", "files", "input", "folder", "output", "out", "checkpoint", "forces", "table", "box", "plot",
                "slice", "graphml", "save_modes", "dilatancy_plot"}

@@ -183,6 +183,9 @@ CASES = [
     Case("box-option-replaces-the-yade-cell-warns", lambda t: {"f": copy(t, "yade_spheres.txt")},
          ["info", "{f}", "--box", "0.00521", "0.00519", "0.00521"], ("yade_spheres.txt",), rc=0,
          warning=("replaces the different cell", "line 3")),
+    Case("hdf5-given-as-forces", lambda t: {"d": copy(t, "hm.dump"), "f": (lambda h: (loaders.write(h, _hm(), format="quasistatic"), h)[1])(
+        t / "hm.local")},
+         ["info", "{d}", "--forces", "{f}"], ("hm.local", "quasistatic hdf5 file, not a force file")),
     # 4. cut in the middle of the last number (no final end-of-line)
     Case("dump-cut-mid-number", cut_bytes("hm.dump", 8), ["info", "{f}"],
          ("hm.dump", "end-of-line", "cut short", "'-4.07627829602'"), line=225),
