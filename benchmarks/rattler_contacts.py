@@ -49,6 +49,8 @@ def rows_of(label: str, path: Path):
     files = sorted(path.glob("*.h5")) if path.is_dir() else [path]
     for f in files:
         packs, labels = io.load_series(f)
+        if not packs:  # a single packing, no series
+            packs, labels = [io.load(f)], [None]
         for k, (pk, lab) in enumerate(zip(packs, labels)):
             t0 = time.process_time()
             st = static_system(pk)
