@@ -350,3 +350,36 @@ def test_broken_pipe_exits_quietly(files, argv, lines):
     r = _closed_reader([str(files / "x.h5") if a == "IN" else a for a in argv], lines)
     assert r.returncode == 141, r.stderr  # 128 + SIGPIPE, as a process killed by the signal
     assert r.stderr == ""  # no traceback, no "Exception ignored ... BrokenPipeError"
+
+
+def test_library_warnings_are_one_line(tmp_path, capsys):
+    """A warning of the library (here the classifier extrapolating) reaches the user as one line."""
+    import warnings
+
+    from quasistatic import cli
+    from quasistatic.classify import ExtrapolationWarning
+
+    def noisy(args):
+        warnings.warn("z* beyond the reference range", ExtrapolationWarning, stacklevel=1)
+        warnings.warn("a warning of other code", stacklevel=1)  # raised here, in tests/: not ours
+        return 0
+
+    class Args:
+        command, func = "classify", staticmethod(noisy)
+
+    assert cli._run(Args()) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "quasistatic classify: warning: z* beyond the reference range"
+    assert not any("warning: a warning of other code" in e for e in err)  # Python's own format for others
+    assert cli._ours("/x/site-packages/quasistatic/md/protocol.py") and cli._ours("/x/loaders/plain.py")
+    assert not cli._ours("/x/tests/test_hostile_args.py")
+
+
+def test_study_pressures_are_checked(tmp_path, capsys):
+    from quasistatic.cli import main
+
+    for bad in ("1e4,,1e5", "1e5,1e4", "1e4,-1"):
+        assert main(["study", "--n", "10", "--seeds", "1", "--pressures", bad, "-o", str(tmp_path / "s")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--pressures" in err and "Traceback" not in err
+    assert not (tmp_path / "s").exists() or not any((tmp_path / "s").glob("*.h5"))

@@ -87,9 +87,20 @@ def _main(argv) -> int:
         return 130
 
 
+_OURS = ("quasistatic", "loaders")
+
+
+def _ours(filename) -> bool:
+    """Whether a warning was raised from the code of quasistatic or of the loaders."""
+    parts = os.path.normpath(str(filename)).split(os.sep)
+    return any(p in _OURS for p in parts[-3:-1])
+
+
 def _run(args):
-    """``args.func(args)``, with the library's notes about files (errors.FileWarning) shown as
-    one line each, ``quasistatic COMMAND: note: ...``; other warnings as Python shows them."""
+    """``args.func(args)``, with the library's warnings shown as one line each: notes about
+    files (errors.FileWarning) as ``quasistatic COMMAND: note: ...``, the other warnings of
+    quasistatic and the loaders (a partial force file, an extrapolated classification, ...) as
+    ``quasistatic COMMAND: warning: ...``; third-party warnings as Python shows them."""
     from ..errors import FileWarning
 
     with warnings.catch_warnings():
@@ -98,6 +109,8 @@ def _run(args):
         def show(message, category, filename, lineno, file=None, line=None):
             if issubclass(category, FileWarning):
                 print(f"quasistatic {args.command}: note: {message}", file=sys.stderr)
+            elif category.__module__.split(".")[0] in _OURS or _ours(filename):
+                print(f"quasistatic {args.command}: warning: {message}", file=sys.stderr)
             else:
                 default(message, category, filename, lineno, file, line)
 

@@ -3,13 +3,7 @@
 from __future__ import annotations
 
 from ..errors import InputError
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"--pressures: expected comma-separated numbers, got {text!r}") from None
+from ._common import positive_list
 
 
 def add_parser(sub) -> None:
@@ -37,7 +31,7 @@ def run(args) -> int:
     guard_output(args.out, kind="folder", option="-o/--out")
     with output_lock(args.out):  # a second study of the same folder fails at once
         files = run_study(args.out, n=args.n, seeds=range(1, args.seeds + 1),
-                          states=[s for s in args.states.split(",") if s.strip()], pressures=_floats(args.pressures),
+                          states=[s for s in args.states.split(",") if s.strip()], pressures=positive_list(args.pressures, "--pressures", "(Pa)", increasing=True),
                           quiet=args.quiet, md_progress=args.md_progress and not args.quiet)
     print(f"{len(files)} file(s) in {args.out}/. Next: quasistatic report {args.out}")
     return 0
