@@ -80,6 +80,7 @@ def test_stability_command_detects_once_and_assembles_k_and_k0_once(tmp_path, co
     assert counts["assemblies"] == 1 and counts["assemblies_prestress_free"] == 1
 
 
+@pytest.mark.filterwarnings("ignore::quasistatic.classify.ExtrapolationWarning")  # an fcc lattice is no A-D state
 def test_study_analysis_detects_and_assembles_once_per_packing(tmp_path, counts):
     from quasistatic.study import analyse
 
