@@ -13,7 +13,6 @@ import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .box import _frozen_array
 from .errors import InputError
@@ -106,6 +105,8 @@ def _candidate_pairs(packing: Packing, cutoff: float):
     pts = box.cartesian(np.concatenate(pts))
     idx = np.concatenate(idx)
     img = np.concatenate(img)
+    from scipy.spatial import cKDTree  # here, not at import: the package and its CLI load fast
+
     pairs = cKDTree(pts).query_pairs(cutoff, output_type="ndarray")
     if pairs.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), s
