@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import disordered_fcc
+from builders import disordered_fcc
 
 import quasistatic as q
 from quasistatic.assembly import assemble

@@ -61,7 +61,7 @@ def test_unwrapped_positions_keep_images_consistent():
 
 
 def test_carried_forces_are_joined_by_pair_and_image():
-    from conftest import disordered_fcc
+    from builders import disordered_fcc
     p = disordered_fcc()
     cf = p.contact_forces
     # flip the orientation of half the carried pairs: forces must come back oriented i -> j
@@ -77,7 +77,7 @@ def test_carried_forces_are_joined_by_pair_and_image():
 
 
 def test_carried_force_of_open_pair_is_dropped_with_warning():
-    from conftest import disordered_fcc
+    from builders import disordered_fcc
     p = disordered_fcc()
     cf = p.contact_forces
     extra = q.ContactForces(np.append(cf.i, 0), np.append(cf.j, 0), np.vstack([cf.image, [[0, 0, 1]]]),

@@ -3,7 +3,7 @@
 import h5py
 import numpy as np
 import pytest
-from conftest import disordered_fcc
+from builders import disordered_fcc
 
 import quasistatic as q
 from quasistatic import io

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import interrupting_progress
+from builders import interrupting_progress
 
 from quasistatic import Box, ConvergenceError, HertzMindlin, InputError, io
 from quasistatic.cli import main

@@ -16,7 +16,7 @@ from quasistatic.network import (
     backbone_graph, components, contact_graph, graph_rattlers, network_summary, read_graphml, write_graphml,
 )
 
-from conftest import relaxed_packing  # noqa: E402
+from builders import relaxed_packing  # noqa: E402
 
 D = 1e-3  # grain diameter, m
 

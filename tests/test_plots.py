@@ -14,7 +14,7 @@ from quasistatic.network import network_summary
 from quasistatic.plots import plot_force_distribution, plot_slice, plot_texture
 from quasistatic.texture import texture
 
-from conftest import relaxed_packing  # noqa: E402
+from builders import relaxed_packing  # noqa: E402
 
 D = 1e-3
 

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from conftest import disordered_fcc
+from builders import disordered_fcc
 
 import quasistatic as q
 from quasistatic import linalg

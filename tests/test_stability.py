@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from conftest import disordered_fcc
+from builders import disordered_fcc
 
 import quasistatic as q
 from quasistatic.assembly import assemble

@@ -49,7 +49,7 @@ def counts(monkeypatch):
 
 
 def _packing():
-    from conftest import disordered_fcc
+    from builders import disordered_fcc
 
     return disordered_fcc(seed=4, cells=2)
 

@@ -20,7 +20,7 @@ from quasistatic.texture import (
     deviatoric_fabric, fabric_tensors, legendre_density, real_sph_harm, texture, texture_from_normals,
 )
 
-from conftest import relaxed_packing  # noqa: E402
+from builders import relaxed_packing  # noqa: E402
 
 D = 1e-3
 

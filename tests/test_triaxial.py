@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import interrupting_progress
+from builders import interrupting_progress
 
 import quasistatic as q
 from quasistatic import io
