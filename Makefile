@@ -23,9 +23,9 @@ system-packages:
 $(STAMP): pyproject.toml | system-packages
 	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
-	$(BIN)/python -m pip install -q -e '.[test,cholmod]' || \
+	$(BIN)/python -m pip install -q -e '.[all,cholmod]' || \
 	  { echo "scikit-sparse did not build: installing without CHOLMOD (SciPy fallback)"; \
-	    $(BIN)/python -m pip install -q -e '.[test]'; }
+	    $(BIN)/python -m pip install -q -e '.[all]'; }
 	@touch $(STAMP)
 
 demo: setup

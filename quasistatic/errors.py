@@ -90,6 +90,10 @@ class OutputError(QuasistaticError, OSError):
     """
 
 
+class MissingDependencyError(QuasistaticError, ImportError):
+    """An optional dependency is not installed; the message names the pip extra that brings it."""
+
+
 class FileWarning(UserWarning):
     """A note about the files of a run that the user should see: a stale temporary file of
     a killed writer removed.  The CLI shows it as one line."""

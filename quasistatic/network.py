@@ -26,7 +26,6 @@ import json
 from collections import deque
 from dataclasses import dataclass, fields
 
-import networkx as nx
 import numpy as np
 
 from .backbone import backbone_contacts, coordination_backbone, minimum_contacts, rattlers
@@ -34,7 +33,10 @@ from .contacts import Contacts, find_contacts
 from .errors import FileFormatError, InputError
 from .io import atomic_path
 from .laws import is_frictionless
+from .optional import require
 from .packing import Packing
+
+nx = require("networkx")  # the only importer of networkx; a clear error naming the extra without it
 
 __all__ = [
     "NetworkSummary", "contact_graph", "backbone_graph", "graph_rattlers", "components",

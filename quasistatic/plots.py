@@ -23,6 +23,9 @@ _FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 
 
 def _figure(width: float = 6.0, height: float = 4.5):
+    from .optional import require
+
+    require("matplotlib")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

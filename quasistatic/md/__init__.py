@@ -10,12 +10,17 @@ triaxial curves: :func:`fit_stress_dilatancy`, :func:`window_prediction`; severa
 tests side by side: :func:`compare_triaxial`.
 """
 
-from .comparison import compare_triaxial
-from .dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, window_prediction
-from .engine import Check, Engine
-from .protocol import Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas
-from .triaxial import (TangentCheck, TriaxialResult, path_moduli, tangent_check, triaxial_compression,
-                       triaxial_summary)
+from ..optional import require
+
+require("numba")  # the kernels are compiled by numba: a clear error when it is missing
+
+from .comparison import compare_triaxial  # noqa: E402
+from .dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, window_prediction  # noqa: E402
+from .engine import Check, Engine  # noqa: E402
+from .protocol import (  # noqa: E402
+    Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas)
+from .triaxial import (  # noqa: E402
+    TangentCheck, TriaxialResult, path_moduli, tangent_check, triaxial_compression, triaxial_summary)
 
 __all__ = ["Check", "Criteria", "Engine", "Progress", "Settings", "StressDilatancy", "TangentCheck",
            "TriaxialResult", "compact", "compare_triaxial", "compress_isotropic", "dilatancy_curve", "equilibrate",

@@ -1,0 +1,32 @@
+"""Optional dependencies: imported where they are used, with a clear error when absent.
+
+The core (numpy, scipy, h5py) computes moduli, stability and texture; the MD engine needs
+numba (extra ``md``), pictures matplotlib (``plots``), the contact network networkx
+(``network``), multigrid CG pyamg (``amg``, else block Jacobi), the fast direct solver
+scikit-sparse (``cholmod``, else SuperLU).  ``pip install 'quasistatic[all]'`` (what the
+README's set-up does) brings everything.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from .errors import MissingDependencyError
+
+#: module → (pip extra, what needs it)
+EXTRAS = {
+    "numba": ("md", "the MD engine (prepare, compress, triaxial, study, demo)"),
+    "matplotlib": ("plots", "pictures"),
+    "networkx": ("network", "the contact network"),
+}
+
+
+def require(module: str):
+    """Import ``module``; MissingDependencyError naming the pip extra if it is not installed."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        extra, what = EXTRAS.get(module.split(".")[0], ("all", "this feature"))
+        raise MissingDependencyError(
+            f"{what} needs the package {module.split('.')[0]} ({exc}); install it with: "
+            f"pip install 'quasistatic[{extra}]'") from None
