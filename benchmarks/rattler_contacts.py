@@ -45,6 +45,15 @@ def fixed_rattler_moduli(st) -> tuple[float, float]:
     return isotropic_projection(system.affine + system.stress_coupling @ x / system.volume)
 
 
+def _target(packing):
+    """The target pressure recorded by the MD run (Pa), or None."""
+    for key in ("pressure_target", "target_pressure", "pressure"):
+        v = packing.metadata.get(key)
+        if isinstance(v, (int, float)) and v > 0:
+            return float(v)
+    return None
+
+
 def rows_of(label: str, path: Path):
     files = sorted(path.glob("*.h5")) if path.is_dir() else [path]
     for f in files:
@@ -59,7 +68,8 @@ def rows_of(label: str, path: Path):
             touching = int((~st.backbone).sum())
             yield {
                 "label": label, "file": f.name, "index": k, "state": str(pk.metadata.get("state", "?")),
-                "seed": pk.metadata.get("seed"), "pressure_target": float(lab) if lab not in (None, "") else None,
+                "seed": pk.metadata.get("seed"),
+                "pressure_target": float(lab) if lab not in (None, "") else _target(pk),
                 "pressure": new.pressure, "n": pk.n, "contacts": len(st.contacts), "touching_rattlers": touching,
                 "rattler_fraction": new.rattler_fraction, "bulk_before": b_old, "shear_before": g_old,
                 "bulk": new.bulk_modulus, "shear": new.shear_modulus,

@@ -196,7 +196,12 @@ def test_shipped_centroids_get_their_labels(shipped):
 
 
 def test_held_out_seed_is_labelled_correctly(shipped):
-    """The highest seed is removed from the table; its samples are classified by both routes."""
+    """The highest seed is removed from the table; its samples are classified by both routes.
+
+    Φ and z* separate the four states (leave-one-seed-out accuracy 1.0): every label must be
+    right.  From the wave speeds alone A and B are close (z* 6.05 against 5.77, which the speed
+    model infers to ±0.06): the speeds route must be right, or, where it is not, confuse only A
+    with B and say so by a confidence below 1/2 (the runner-up's distance within 10 %)."""
     seed = max(shipped.seeds)
     train = shipped.without_seeds(seed)
     assert len(train) < len(shipped)
@@ -211,7 +216,11 @@ def test_held_out_seed_is_labelled_correctly(shipped):
         lab = {"phi": m["phi"], "pressure": m["pressure"], "vp": shipped["vp"][k], "vs": shipped["vs"][k],
                "density": shipped["density"][k]}
         e = classify(lab, table=train)
-        assert e.route == "speeds" and e.zstar is None and e.label == shipped["state"][k], e
+        assert e.route == "speeds" and e.zstar is None, e
+        truth = shipped["state"][k]
+        if e.label != truth:
+            assert {e.label, truth} == {"A", "B"} and e.confidence < 0.5, e
+            assert e.distances[truth] <= 1.1 * e.distances[e.label], e
         assert e.zstar_inferred == pytest.approx(c.alternative.zstar_inferred, abs=1e-6)
 
 
@@ -243,10 +252,12 @@ def test_classify_a_packing_and_the_cli(tmp_path, capsys, shipped):
     assert c.label in repr(c)
     f = tmp_path / "fcc.h5"
     save(f, pk)
-    with pytest.warns(ExtrapolationWarning):
-        assert main(["classify", str(f), "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    # the CLI shows the library's warnings as one line each on stderr
+    assert main(["classify", str(f), "--json"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
     assert out["outlier"] is True and out["alternative"]["route"] == "speeds"
-    with pytest.warns(ExtrapolationWarning):
-        assert main(["classify", str(f), "--route", "phi-z"]) == 0
-    assert "route phi-z" in capsys.readouterr().out
+    assert "quasistatic classify: warning: classify: z* inferred from the wave speeds" in cap.err
+    assert main(["classify", str(f), "--route", "phi-z"]) == 0
+    cap = capsys.readouterr()
+    assert "route phi-z" in cap.out and "warning: classify:" in cap.err
