@@ -12,22 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-
-
-def _frozen_array(value, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
-    """Validated, C-contiguous, read-only copy of ``value``; ``None`` in shape = any size."""
-    try:
-        arr = np.array(value, dtype=dtype, order="C", copy=True)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: cannot be read as an array of {np.dtype(dtype).name}: {exc}") from None
-    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
-        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-        raise InputError(f"{name}: expected shape {want}, got {arr.shape}")
-    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise InputError(f"{name}: non-finite value at index {tuple(int(b) for b in bad)}")
-    arr.setflags(write=False)
-    return arr
+from .validation import frozen_array
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,7 +28,7 @@ class Box:
     matrix: np.ndarray
 
     def __post_init__(self):
-        h = _frozen_array(self.matrix, "box.matrix", (3, 3))
+        h = frozen_array(self.matrix, "box.matrix", (3, 3))
         scale = float(np.max(np.abs(h)))
         # determinant of the normalised matrix: no overflow for extreme lengths
         det = float(np.linalg.det(h / scale)) if scale > 0 else 0.0

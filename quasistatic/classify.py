@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .validation import positive
 
 __all__ = [
     "STATES", "REFERENCE_PATH", "ExtrapolationWarning", "ReferenceTable", "SpeedModel", "Classification",
@@ -410,15 +411,7 @@ class _Obs:
 
 
 def _pos(name, v, allow_none=False):
-    if v is None and allow_none:
-        return None
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise InputError(f"classify: {name} must be a number, got {v!r}") from None
-    if not (math.isfinite(f) and f > 0):
-        raise InputError(f"classify: {name} must be finite and positive, got {v!r}")
-    return f
+    return positive(f"classify: {name}", v, allow_none=allow_none)
 
 
 def _observation(obj, table: ReferenceTable, young, poisson) -> _Obs:

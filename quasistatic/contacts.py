@@ -15,10 +15,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .box import _frozen_array
 from .errors import InputError
 from .laws import Law, reduced_radius
 from .packing import Packing
+from .validation import frozen_array as _frozen_array
 
 #: Overlap, relative to R_i + R_j, beyond which a pair is taken for a duplicate or a
 #: corrupt input rather than a contact (Hertz is meaningless there).

@@ -10,20 +10,12 @@ Coulomb coefficient ``mu``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from .errors import InputError
-
-
-def _positive(name: str, value: float, allow_zero: bool = False) -> float:
-    value = float(value)
-    ok = value >= 0.0 if allow_zero else value > 0.0
-    if not (math.isfinite(value) and ok):
-        raise InputError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}")
-    return value
+from .validation import positive
 
 
 @dataclass(frozen=True)
@@ -42,12 +34,12 @@ class HertzMindlin:
     name: str = field(default="hertz-mindlin", init=False, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "E", _positive("HertzMindlin.E", self.E))
+        object.__setattr__(self, "E", positive("HertzMindlin.E", self.E))
         nu = float(self.nu)
         if not (-1.0 < nu < 0.5):
             raise InputError(f"HertzMindlin.nu must lie in (-1, 0.5), got {nu!r}")
         object.__setattr__(self, "nu", nu)
-        object.__setattr__(self, "mu", _positive("HertzMindlin.mu", self.mu, allow_zero=True))
+        object.__setattr__(self, "mu", positive("HertzMindlin.mu", self.mu, allow_zero=True))
 
     @property
     def e_star(self) -> float:
@@ -98,10 +90,10 @@ class Linear:
     name: str = field(default="linear", init=False, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "kn", _positive("Linear.kn", self.kn))
+        object.__setattr__(self, "kn", positive("Linear.kn", self.kn))
         kt = self.kn / 2.0 if self.kt is None else self.kt
-        object.__setattr__(self, "kt", _positive("Linear.kt", kt, allow_zero=True))
-        object.__setattr__(self, "mu", _positive("Linear.mu", self.mu, allow_zero=True))
+        object.__setattr__(self, "kt", positive("Linear.kt", kt, allow_zero=True))
+        object.__setattr__(self, "mu", positive("Linear.mu", self.mu, allow_zero=True))
 
     def normal_force(self, h, rstar):
         return self.kn * np.maximum(h, 0.0) * np.ones_like(np.asarray(rstar, dtype=float))

@@ -8,9 +8,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .box import Box, _frozen_array
+from .box import Box
 from .errors import InputError
 from .laws import HertzMindlin, Law, law_from_dict
+from .validation import frozen_array as _frozen_array
 
 
 @dataclass(frozen=True)
