@@ -176,7 +176,7 @@ def cmd_run(args) -> int:
 
 
 def _windows(c: dict) -> list:
-    from quasistatic.md.triaxial import moving_average
+    from quasistatic.md.statistics import moving_average
 
     qs = moving_average(c["q_p"], c["eps_a"], SMOOTH)
     k = int(np.argmax(qs))
@@ -189,7 +189,7 @@ def _windows(c: dict) -> list:
 
 
 def cmd_report(args) -> int:
-    from quasistatic.md.triaxial import loading_rows
+    from quasistatic.md.statistics import loading_rows
 
     rows = []
     for item in args.runs:

@@ -129,7 +129,7 @@ def profile(pack, pressure: float, reps: int = 200) -> dict:
     timings of 20 calls each), µs per particle-step; ``step`` the whole step the same way."""
     from numba import njit
 
-    from quasistatic.md import _kernels as K
+    from quasistatic.md import forces, integrate, layout
 
     eng, _ = engine_for(pack, pressure, True)
     e = eng
@@ -140,10 +140,11 @@ def profile(pack, pressure: float, reps: int = 200) -> dict:
         for k, a in saved.items():
             np.copyto(getattr(e, k), a)
 
-    blk, idx, acc = K.scratch()
+    blk, idx, acc = forces.scratch()
     F, T = np.zeros_like(e.F), np.zeros_like(e.T)
-    law = int(e.ipar[K.I_LAW])
-    c1, c2, c3, mu, zeta = (float(e.par[k]) for k in (K.P_C1, K.P_C2, K.P_C3, K.P_MU, K.P_ZETA))
+    law = int(e.ipar[layout.I_LAW])
+    c1, c2, c3, mu, zeta = (float(e.par[k]) for k in (layout.P_C1, layout.P_C2, layout.P_C3, layout.P_MU,
+                                                      layout.P_ZETA))
     dt = float(e.dt)
 
     inner = 20  # calls per timing inside one jitted loop: no dispatch overhead in the figure
@@ -151,23 +152,23 @@ def profile(pack, pressure: float, reps: int = 200) -> dict:
     @njit
     def pairs(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair, F, T, cnt, out, blk, idx, acc):
         for _ in range(inner):
-            K.pair_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair, law, c1, c2, c3, mu, zeta,
-                          dt, 1, 0, F, T, cnt, out, blk, idx, acc)
+            forces.pair_forces(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair, law, c1, c2, c3, mu,
+                               zeta, dt, 1, 0, F, T, cnt, out, blk, idx, acc)
 
     @njit
     def kicks(v, w, F, T, mass, inertia, invm, invi, out):
         for _ in range(inner):
-            K.kick(v, w, F, T, mass, inertia, invm, invi, dt, out)
+            integrate.kick(v, w, F, T, mass, inertia, invm, invi, dt, out)
 
     @njit
     def drifts(s, v, H, Hinv, sref):
         for _ in range(inner):
-            K.drift(s, v, H, Hinv, sref, dt)
+            integrate.drift(s, v, H, Hinv, sref, dt)
 
     @njit
     def law_only(blk, m, acc, reps):
         for _ in range(reps):
-            K.contact_block(blk, m, law, c1, c2, c3, mu, 2.0 * zeta, dt, 1, acc)
+            forces.contact_block(blk, m, law, c1, c2, c3, mu, 2.0 * zeta, dt, 1, acc)
 
     def pair_call():
         pairs(e.s, e.v, e.w, e.radii, e.mass, e.H, e.L, e.pi, e.pj, e.pk, e.ft, e.nold, e.hold, e.npair, F, T, e.cnt,
@@ -184,20 +185,21 @@ def profile(pack, pressure: float, reps: int = 200) -> dict:
     # the contact law alone: a block filled with the first BLOCK contacts, evaluated repeatedly
     contact = e.contact_mask()
     nc = int(contact.sum())
-    ci = np.flatnonzero(contact)[:K.BLOCK]
+    ci = np.flatnonzero(contact)[:layout.BLOCK]
     m = len(ci)
     i, j, k = e.pi[ci], e.pj[ci], e.pk[ci]
     l = (e.s[j] - e.s[i] + k) @ e.H.T
-    rows = {K.B_LX: l[:, 0], K.B_LY: l[:, 1], K.B_LZ: l[:, 2], K.B_D2: np.sum(l * l, 1), K.B_RI: e.radii[i],
-            K.B_RJ: e.radii[j], K.B_MI: e.mass[i], K.B_MJ: e.mass[j], K.B_WIX: e.w[i, 0], K.B_WIY: e.w[i, 1],
-            K.B_WIZ: e.w[i, 2], K.B_WJX: e.w[j, 0], K.B_WJY: e.w[j, 1], K.B_WJZ: e.w[j, 2], K.B_TX: e.ft[ci, 0],
-            K.B_TY: e.ft[ci, 1], K.B_TZ: e.ft[ci, 2], K.B_QX: e.nold[ci, 0], K.B_QY: e.nold[ci, 1],
-            K.B_QZ: e.nold[ci, 2], K.B_HP: e.hold[ci]}
+    rows = {layout.B_LX: l[:, 0], layout.B_LY: l[:, 1], layout.B_LZ: l[:, 2], layout.B_D2: np.sum(l * l, 1),
+            layout.B_RI: e.radii[i], layout.B_RJ: e.radii[j], layout.B_MI: e.mass[i], layout.B_MJ: e.mass[j],
+            layout.B_WIX: e.w[i, 0], layout.B_WIY: e.w[i, 1], layout.B_WIZ: e.w[i, 2], layout.B_WJX: e.w[j, 0],
+            layout.B_WJY: e.w[j, 1], layout.B_WJZ: e.w[j, 2], layout.B_TX: e.ft[ci, 0], layout.B_TY: e.ft[ci, 1],
+            layout.B_TZ: e.ft[ci, 2], layout.B_QX: e.nold[ci, 0], layout.B_QY: e.nold[ci, 1],
+            layout.B_QZ: e.nold[ci, 2], layout.B_HP: e.hold[ci]}
     dv = e.v[j] - e.v[i] + l @ e.L.T
-    rows.update({K.B_DVX: dv[:, 0], K.B_DVY: dv[:, 1], K.B_DVZ: dv[:, 2]})
+    rows.update({layout.B_DVX: dv[:, 0], layout.B_DVY: dv[:, 1], layout.B_DVZ: dv[:, 2]})
     blk0 = np.zeros_like(blk)
     for row, vals in rows.items():
-        blk0[row * K.BLOCK:row * K.BLOCK + m] = vals
+        blk0[row * layout.BLOCK:row * layout.BLOCK + m] = vals
     law_only(blk0.copy(), m, acc, 1)
     t_law = _min_cpu(lambda: law_only(blk0.copy(), m, acc, 100 * inner), max(10, reps // 10)) / (100 * inner * m)
     r["pair_loop_contact_law"] = t_law * nc / n * 1e6

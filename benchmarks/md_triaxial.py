@@ -76,7 +76,8 @@ def tile(pack, reps):
 
 def cmd_perf(args) -> int:
     from quasistatic.equilibrium import equilibrium_report
-    from quasistatic.md.triaxial import phase_cpu, triaxial_compression, work_steps
+    from quasistatic.md.statistics import phase_cpu, work_steps
+    from quasistatic.md.triaxial import triaxial_compression
 
     reps = [int(x) for x in args.tile.split(",")]
     for label, pack in _packings(args).items():
@@ -125,7 +126,9 @@ def _packings(args) -> dict:
 
 
 def cmd_run(args) -> int:
-    from quasistatic.md.triaxial import path_moduli, phase_cpu, triaxial_compression, work_steps
+    from quasistatic.md.statistics import phase_cpu, work_steps
+    from quasistatic.md.tangent import path_moduli
+    from quasistatic.md.triaxial import triaxial_compression
 
     save_at = [float(x) for x in args.save_at.split(",")] if args.save_at else []
     for label, pack in _packings(args).items():
@@ -166,7 +169,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_tangent(args) -> int:
-    from quasistatic.md.triaxial import tangent_check
+    from quasistatic.md.tangent import tangent_check
 
     amps = [float(x) for x in args.amplitudes.split(",")]
     for label, pack in _packings(args).items():
@@ -205,7 +208,7 @@ def _spread(values) -> str:
 
 
 def cmd_report(args) -> int:
-    from quasistatic.md.triaxial import triaxial_summary
+    from quasistatic.md.statistics import triaxial_summary
 
     runs = _read(RUNS)
     for r in runs:  # summaries with the current definitions where the run's output is at hand

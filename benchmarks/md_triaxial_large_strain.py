@@ -7,7 +7,7 @@ Usage:
 
 For each recorded test (the output of `quasistatic triaxial`): the critical state averaged
 over ε_a ≥ ``--from`` (q/P with the standard error of its mean from the correlation length
-of its fluctuations, `quasistatic.md.triaxial.correlated_sem`; Φ, z*, ⟨n3²⟩, dilatancy),
+of its fluctuations, `quasistatic.md.statistics.correlated_sem`; Φ, z*, ⟨n3²⟩, dilatancy),
 the maximum of q/P smoothed over 0.01 of ε_a with the solid fraction there, the densest
 state of the loading, and the maximum's excess over the critical value in units of the
 smoothed curve's standard deviation in the window (the noise a maximum is judged against:
@@ -31,7 +31,7 @@ import numpy as np
 import quasistatic
 from quasistatic import io
 from quasistatic.errors import InputError
-from quasistatic.md.triaxial import friction_angle, loading_rows, triaxial_summary
+from quasistatic.md.statistics import friction_angle, loading_rows, triaxial_summary
 
 RESULTS = Path(os.environ.get("QS_RESULTS", Path(__file__).parent / "results"))
 STEM = "md_triaxial_large_strain"

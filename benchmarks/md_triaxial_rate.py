@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 import quasistatic  # noqa: E402
 from quasistatic import io  # noqa: E402
-from quasistatic.md.triaxial import correlated_sem  # noqa: E402
+from quasistatic.md.statistics import correlated_sem  # noqa: E402
 
 # QS_RESULTS: another folder for the records and tables (trial runs)
 RESULTS = Path(os.environ.get("QS_RESULTS", Path(__file__).parent / "results"))
@@ -59,10 +59,7 @@ def _thin(rows: dict, k: int = CURVE_POINTS) -> dict:
 
 
 def cmd_run(args) -> int:
-    from quasistatic.md import Engine, triaxial_compression
-
-    Engine.UNLOADING_RESCALE = not args.no_rescale
-    Engine.AFFINE_CONTACT_VELOCITY = not args.no_affine
+    from quasistatic.md import triaxial_compression
 
     files = dict(item.split("=", 1) for item in args.files.split(","))
     for label, path in files.items():
@@ -72,7 +69,8 @@ def cmd_run(args) -> int:
                 load0 = os.getloadavg()[0]
                 t0 = time.process_time()
                 res = triaxial_compression(pack, args.pressure, to=args.to, inertia_number=inertia, zeta=zeta,
-                                           progress=not args.quiet)
+                                           progress=not args.quiet, unloading_rescale=not args.no_rescale,
+                                           affine_contact_velocity=not args.no_affine)
                 cpu = time.process_time() - t0
                 rec = {"label": label, "file": str(path), "index": args.index, "n": pack.n,
                        "pressure": args.pressure, "inertia": inertia, "zeta": zeta, "to": args.to,
@@ -186,10 +184,11 @@ def main(argv=None) -> int:
     p.add_argument("--zeta", default="0.98", help="normal damping during the loading, comma-separated")
     p.add_argument("--to", type=float, default=0.3)
     p.add_argument("--no-rescale", action="store_true",
-                   help="Hertz-Mindlin springs not rescaled on unloading (Engine.UNLOADING_RESCALE = False)")
+                   help="Hertz-Mindlin springs not rescaled on unloading (the engine option unloading_rescale=False)")
     p.add_argument("--no-affine", action="store_true",
-                   help="contact relative velocity without its affine part L l (Engine.AFFINE_CONTACT_VELOCITY = "
-                        "False: what a code deforming the cell by remapping positions computes)")
+                   help="contact relative velocity without its affine part L l (the engine option "
+                        "affine_contact_velocity=False: what a code deforming the cell by remapping positions "
+                        "computes)")
     p.add_argument("--quiet", action="store_true")
     sub.add_parser("report")
     args = ap.parse_args(argv)

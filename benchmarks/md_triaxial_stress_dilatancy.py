@@ -33,7 +33,7 @@ import quasistatic
 from quasistatic import io
 from quasistatic.errors import InputError
 from quasistatic.md.dilatancy import fit_stress_dilatancy, window_prediction
-from quasistatic.md.triaxial import loading_rows
+from quasistatic.md.statistics import loading_rows
 
 RESULTS = Path(os.environ.get("QS_RESULTS", Path(__file__).parent / "results"))
 STEM = "md_triaxial_stress_dilatancy"

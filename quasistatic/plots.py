@@ -245,7 +245,7 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_p
         if "eps_a" not in r or r["eps_a"].size == 0:
             raise InputError(f"plot_triaxial: curve {label!r} has no loading rows (eps_a)")
         if smooth is not None:  # the averages need the record's own loading rows (a hold's repeated row dropped)
-            from .md.triaxial import loading_rows, moving_average
+            from .md.statistics import loading_rows, moving_average
 
             r = loading_rows(rec) if "kind" in rec else r
             r["q_p"] = moving_average(r["q_p"], r["eps_a"], smooth)
@@ -379,7 +379,7 @@ def plot_path_moduli(moduli: dict, path, *, title: str | None = None) -> Path:
     """Voigt components of the tangent tensor against ε_a (review Fig. 11b).
 
     ``moduli``: dict with "eps_a" and "C11" … "C66" (Pa, arrays of equal length, NaN where
-    missing), e.g. :func:`quasistatic.md.triaxial.path_moduli`.  C11, C22, C33 solid; C12,
+    missing), e.g. :func:`quasistatic.md.tangent.path_moduli`.  C11, C22, C33 solid; C12,
     C13, C23 dashed; C44, C55, C66 dotted; MPa.
     """
     try:
@@ -408,7 +408,7 @@ def plot_tangent_check(result, path, *, title: str | None = None) -> Path:
     (log-log, loading and unloading) with the static prediction as lines of slope
     dq/dε_a and dε_v/dε_a, and the relative error of each measured slope against δ.
 
-    ``result``: a :class:`quasistatic.md.triaxial.TangentCheck` or its ``to_dict()``.
+    ``result``: a :class:`quasistatic.md.tangent.TangentCheck` or its ``to_dict()``.
     """
     d = result.to_dict() if hasattr(result, "to_dict") else dict(result)
     try:

@@ -14,7 +14,7 @@ from quasistatic import io
 from quasistatic.cli import main
 from quasistatic.elasticity import elastic_tensor, triaxial_response
 from quasistatic.md import prepare_state
-from quasistatic.md.triaxial import tangent_check, tangent_criteria
+from quasistatic.md.tangent import tangent_check, tangent_criteria
 
 P = 1e5
 N = 120  # A state: frictionless assembly, all springs zero at the start

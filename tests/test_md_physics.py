@@ -8,17 +8,20 @@ import pytest
 from quasistatic import Box, HertzMindlin, Linear
 from quasistatic.errors import InputError
 from quasistatic.md import Engine
-from quasistatic.md import _kernels as K
+from quasistatic.md import layout
 from quasistatic.md.engine import law_constants
+from quasistatic.md.forces import compute_forces, law_eval
+from quasistatic.md.neighbours import build_pairs
 
 R = 0.5e-3  # m
 RHO = 2500.0
 
 
-def pair(law, gap=0.0, zeta=0.0, side=10e-3, mu_law=None):
-    """Two grains of radius R on the x axis, centre distance 2R + gap, in a big cell."""
+def pair(law, gap=0.0, zeta=0.0, side=10e-3, mu_law=None, **options):
+    """Two grains of radius R on the x axis, centre distance 2R + gap, in a big cell
+    (``options``: the Engine's law experiments)."""
     pos = np.array([[4e-3, 5e-3, 5e-3], [4e-3 + 2 * R + gap, 5e-3, 5e-3]])
-    return Engine(pos, [R, R], Box.cubic(side), law, RHO, zeta=zeta)
+    return Engine(pos, [R, R], Box.cubic(side), law, RHO, zeta=zeta, **options)
 
 
 @pytest.mark.parametrize("law", [HertzMindlin(70e9, 0.3, 0.3), HertzMindlin(1e6, 0.2, 0.5), Linear(1e4, 3e3, 0.3)])
@@ -26,7 +29,7 @@ def test_kernel_law_matches_core_law(law):
     code, c1, c2, c3 = law_constants(law)
     for h in [1e-9, 3e-7, 2e-5]:
         for rs in [0.25e-3, 1e-3]:
-            fn, kn, kt = K.law_eval(code, c1, c2, c3, h, rs)
+            fn, kn, kt = law_eval(code, c1, c2, c3, h, rs)
             assert fn == pytest.approx(float(law.normal_force(h, rs)), rel=1e-13)
             assert kn == pytest.approx(float(law.normal_stiffness(h, rs)), rel=1e-13)
             assert kt == pytest.approx(float(law.tangential_stiffness(h, rs)), rel=1e-13)
@@ -183,7 +186,7 @@ def test_tangential_force_sign_and_magnitude():
     # lowers K_T (and rescales F_T) by 3e-5 relative: tolerance 1e-4
     assert np.linalg.norm(ft) == pytest.approx(kt * delta, rel=1e-4)
     # torques: −ℓ n × F_T on both grains, equal
-    ell = R - 0.5 * e.out[K.O_HMAX]
+    ell = R - 0.5 * e.out[layout.O_HMAX]
     tq = -ell * np.cross(n, ft)
     np.testing.assert_allclose(e.T[0], tq, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(e.T[1], tq, rtol=1e-10, atol=1e-14)
@@ -199,7 +202,7 @@ def test_rigid_rotation_turns_tangential_force(axis):
     θ, i.e. Θ θ² |l| K_T / 12 ≈ 3e-6 |F_T| after Θ = 0.4 rad at θ = 2e-4; tolerance 3e-5."""
     e = loaded_pair()
     ft0 = e.ft[0].copy()
-    h0 = e.out[K.O_HMAX]
+    h0 = e.out[layout.O_HMAX]
     omega = 200.0  # rad/s
     dt = 1e-6
     e.set_dt(dt)
@@ -214,7 +217,7 @@ def test_rigid_rotation_turns_tangential_force(axis):
         e.run(1)
     theta = omega * dt * nsteps
     ft1 = e.ft[0]
-    assert e.out[K.O_HMAX] == pytest.approx(h0, rel=1e-9)
+    assert e.out[layout.O_HMAX] == pytest.approx(h0, rel=1e-9)
     assert np.linalg.norm(ft1) == pytest.approx(np.linalg.norm(ft0), rel=3e-5)
     np.testing.assert_allclose(ft1, rotation(axis, theta) @ ft0, atol=3e-5 * np.linalg.norm(ft0))
 
@@ -230,20 +233,19 @@ def test_unloading_returns_no_more_energy_than_stored():
     assert work == pytest.approx(stored_t * (1 - k2 / k1), rel=0.05)
 
 
-def test_unloading_without_rescaling_creates_energy(monkeypatch):
-    """The experiment switch Engine.UNLOADING_RESCALE = False keeps F_T on unloading; the
+def test_unloading_without_rescaling_creates_energy():
+    """The engine's law experiment unloading_rescale=False keeps F_T on unloading; the
     same cycle then gives back more than was put in: work < 0, by more than 10 % of the
     stored tangential energy (the integration error is far smaller: the rescaled cycle
     matches its closed form within 5 % of the much smaller net work)."""
-    monkeypatch.setattr(Engine, "UNLOADING_RESCALE", False)
-    ft_loaded, ft_unloaded, h1, h2, work, stored_t, k1, k2 = _unloading_cycle()
+    ft_loaded, ft_unloaded, h1, h2, work, stored_t, k1, k2 = _unloading_cycle(unloading_rescale=False)
     assert ft_unloaded == pytest.approx(ft_loaded, rel=1e-2)
     assert work < -0.1 * stored_t
 
 
-def _unloading_cycle():
+def _unloading_cycle(**options):
     law = HertzMindlin(70e9, 0.3, 10.0)  # no sliding: a purely elastic test
-    e = kinematic(pair(law, gap=0.0))
+    e = kinematic(pair(law, gap=0.0, **options))
     dt = 1e-8
     e.set_dt(dt)
     rs = 0.5 * R
@@ -262,17 +264,17 @@ def _unloading_cycle():
 
     v = 1e-2
     move([-v, 0, 0], 300)  # press to h1 = 3e-8 m (300 steps of 1e-10 m)
-    h1 = e.out[K.O_HMAX]
+    h1 = e.out[layout.O_HMAX]
     work = 0.0  # the cycle starts here
     move([0, v, 0], 100)  # shear δ = 1e-8 m
     ft_loaded = np.linalg.norm(e.ft[0])
     stored_t = 0.5 * ft_loaded**2 / float(law.tangential_stiffness(h1, rs))
     move([v, 0, 0], 200)  # unload to h2 = h1/3 (F_T rescaled by √(h2/h1))
-    h2 = e.out[K.O_HMAX]
+    h2 = e.out[layout.O_HMAX]
     ft_unloaded = np.linalg.norm(e.ft[0])
     move([0, -v, 0], 100)  # shear back
     move([-v, 0, 0], 200)  # reload to h1
-    assert e.out[K.O_HMAX] == pytest.approx(h1, rel=1e-6)
+    assert e.out[layout.O_HMAX] == pytest.approx(h1, rel=1e-6)
     k1 = float(law.tangential_stiffness(h1, rs))
     k2 = float(law.tangential_stiffness(h2, rs))
     # expected net work of the ideal cycle: F_T²/(2K1) (1 − K2/K1) > 0 with the rescaling,
@@ -378,10 +380,10 @@ def test_force_kernel_matches_reference(update):
         assert (hold[m] < e.hold[:e.npair][m]).any()  # and some unloading ones
     kF, kT, kcnt, kout = np.zeros_like(e.F), np.zeros_like(e.T), np.zeros_like(e.cnt), e.out.copy()
     kft, knold, khold = e.ft.copy(), e.nold.copy(), e.hold.copy()
-    K.compute_forces(e.s, e.v, e.w, e.radii, e.mass, e.H, e.L, e.pi, e.pj, e.pk, kft, knold, khold, e.npair,
-                     e.ipar[K.I_LAW], e.par[K.P_C1], e.par[K.P_C2], e.par[K.P_C3], e.par[K.P_MU], zeta, e.dt,
-                     update, kF, kT, kcnt, kout)
-    fscale = np.abs(out[15]) / out[14] * 10  # ~ the largest contact force
+    compute_forces(e.s, e.v, e.w, e.radii, e.mass, e.H, e.L, e.pi, e.pj, e.pk, kft, knold, khold, e.npair,
+                   e.ipar[layout.I_LAW], e.par[layout.P_C1], e.par[layout.P_C2], e.par[layout.P_C3],
+                   e.par[layout.P_MU], zeta, e.dt, update, kF, kT, kcnt, kout)
+    fscale = np.abs(out[layout.O_SUMFN]) / out[layout.O_NC] * 10  # ~ the largest contact force
     np.testing.assert_allclose(kF, F, rtol=0, atol=1e-11 * fscale)
     np.testing.assert_allclose(kT, T, rtol=0, atol=1e-11 * fscale * R)
     np.testing.assert_allclose(kft[:e.npair], ft, rtol=0, atol=1e-11 * fscale)
@@ -389,7 +391,7 @@ def test_force_kernel_matches_reference(update):
     if update:
         np.testing.assert_allclose(knold[:e.npair][m], nold[m], rtol=0, atol=1e-13)
     np.testing.assert_allclose(kout[:17], out, rtol=1e-11, atol=1e-11 * np.abs(out[:9]).max())
-    assert kcnt.sum() == 2 * out[14]
+    assert kcnt.sum() == 2 * out[layout.O_NC]
 
 
 def test_run_does_not_depend_on_how_it_is_cut():
@@ -412,27 +414,26 @@ def test_pair_list_puts_contacts_first():
     nc = int(m.sum())
     assert 0 < nc < e.npair and m[:nc].all() and not m[nc:].any()
     pi, pj, pk = np.zeros(e.cap, np.int64), np.zeros(e.cap, np.int64), np.zeros((e.cap, 3), np.int64)
-    npair = K.build_pairs(e.s, e.radii, e.H, e.skin, e._ncell(), pi, pj, pk)
+    npair = build_pairs(e.s, e.radii, e.H, e.skin, e._ncell(), pi, pj, pk)
     assert npair == e.npair
     mine = {(a, b, *k) for a, b, k in zip(e.pi[:npair], e.pj[:npair], map(tuple, e.pk[:npair]))}
     assert mine == {(a, b, *k) for a, b, k in zip(pi[:npair], pj[:npair], map(tuple, pk[:npair]))}
 
 
 @pytest.mark.parametrize("affine", [True, False])
-def test_affine_deformation_loads_the_tangential_spring(monkeypatch, affine):
+def test_affine_deformation_loads_the_tangential_spring(affine):
     """Two grains at rest in contact along n = (1, 0, 1)/√2, the cell shortened along z at
     the rate ε̇ (all axes prescribed): the contact points move apart with the affine field
     L l, whose tangential part L l − (n·L l) n has the length ε̇ |l| / 2 here, so the spring
     grows by K_T ε̇ |l| dt / 2 per step.  Over a strain of 2e-4 the overlap grows by 5 %, so
     K_T is taken at the mid overlap (error O((Δh/h)²) ≈ 1e-3; the normal turns by 1e-4 rad):
-    tolerance 1 %.  With the experiment switch AFFINE_CONTACT_VELOCITY = False the grains'
-    own velocities (zero: infinitely heavy grains) are used, as a code that deforms the cell
-    by remapping positions does: no tangential force (below 1e-20 of it)."""
-    monkeypatch.setattr(Engine, "AFFINE_CONTACT_VELOCITY", affine)
+    tolerance 1 %.  With the engine's law experiment affine_contact_velocity=False the
+    grains' own velocities (zero: infinitely heavy grains) are used, as a code that deforms
+    the cell by remapping positions does: no tangential force (below 1e-20 of it)."""
     law = HertzMindlin(70e9, 0.3, 10.0)  # no sliding
     d = 2 * R - 2e-6
     pos = np.array([[4e-3, 5e-3, 4e-3], [4e-3 + d / math.sqrt(2), 5e-3, 4e-3 + d / math.sqrt(2)]])
-    e = kinematic(Engine(pos, [R, R], Box.cubic(10e-3), law, RHO))
+    e = kinematic(Engine(pos, [R, R], Box.cubic(10e-3), law, RHO, affine_contact_velocity=affine))
     dt, rate, nsteps = 1e-8, 10.0, 2000
 
     def overlap():
@@ -453,10 +454,29 @@ def test_affine_deformation_loads_the_tangential_spring(monkeypatch, affine):
         assert ft < 1e-20 * expected
 
 
-def test_the_law_experiments_are_one_at_a_time(monkeypatch):
-    """The two experiment switches select separate kernel law codes; both off would silently
+def test_the_law_experiments_are_one_at_a_time():
+    """The two law experiments select separate kernel law codes; both off would silently
     run only one of them, so it is refused."""
-    monkeypatch.setattr(Engine, "UNLOADING_RESCALE", False)
-    monkeypatch.setattr(Engine, "AFFINE_CONTACT_VELOCITY", False)
     with pytest.raises(InputError, match="one at a time"):
-        pair(HertzMindlin(70e9, 0.3, 0.3))
+        pair(HertzMindlin(70e9, 0.3, 0.3), unloading_rescale=False, affine_contact_velocity=False)
+
+
+@pytest.mark.parametrize("option, code", [({}, layout.LAW_HERTZ),
+                                          ({"unloading_rescale": False}, layout.LAW_HERTZ_NO_RESCALE),
+                                          ({"affine_contact_velocity": False}, layout.LAW_HERTZ_NO_AFFINE)])
+def test_the_law_experiment_is_kept_in_the_engine_state(option, code):
+    """A law experiment is an engine option: it selects the kernel law code, survives a
+    change of law (set_law, as each protocol phase does) and a state round trip (checkpoints,
+    triaxial holds); a state saved without the option holds the law."""
+    e = pair(HertzMindlin(70e9, 0.3, 0.3), **option)
+    assert e.ipar[layout.I_LAW] == code
+    e.set_law(HertzMindlin(70e9, 0.3, 0.0))
+    assert e.ipar[layout.I_LAW] == code
+    d = e.state_dict()
+    back = Engine.from_state_dict(d)
+    back.set_law(HertzMindlin(70e9, 0.3, 0.3))
+    assert back.ipar[layout.I_LAW] == code
+    old = {k: v for k, v in d.items() if k not in ("unloading_rescale", "affine_contact_velocity")}
+    old_engine = Engine.from_state_dict(old)
+    old_engine.set_law(HertzMindlin(70e9, 0.3, 0.3))
+    assert old_engine.ipar[layout.I_LAW] == layout.LAW_HERTZ

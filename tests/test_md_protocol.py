@@ -11,7 +11,7 @@ from quasistatic import Box, ConvergenceError, HertzMindlin, InputError, io
 from quasistatic.cli import main
 from quasistatic.equilibrium import equilibrium_report
 from quasistatic.md import Criteria, Engine, Settings, compress_isotropic, prepare_state
-from quasistatic.md import _kernels as K
+from quasistatic.md.neighbours import build_pairs
 
 # small and stiff enough to be fast: κ = (E/P)^(2/3) ≈ 1700 at 1 MPa
 N, P = 60, 1e6
@@ -131,12 +131,12 @@ def test_neighbour_list_triclinic_matches_all_pairs():
     out = []
     for nc in (ncell, np.zeros(3, np.int64)):
         pi, pj, pk = np.zeros(20 * n, np.int64), np.zeros(20 * n, np.int64), np.zeros((20 * n, 3), np.int64)
-        m = K.build_pairs(s, rad, H, skin, nc, pi, pj, pk)
+        m = build_pairs(s, rad, H, skin, nc, pi, pj, pk)
         assert m > 0
         out.append({(a, b, *k) for a, b, k in zip(pi[:m], pj[:m], map(tuple, pk[:m]))})
     assert out[0] == out[1]
     # too small a capacity is reported, not overrun
-    assert K.build_pairs(s, rad, H, skin, ncell, pi[:5], pj[:5], pk[:5]) == -1
+    assert build_pairs(s, rad, H, skin, ncell, pi[:5], pj[:5], pk[:5]) == -1
 
 
 def test_engine_rejects_bad_input():

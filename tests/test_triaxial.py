@@ -20,8 +20,10 @@ from quasistatic.equilibrium import equilibrium_report
 from quasistatic.lattices import lattice, lattice_constant
 from quasistatic.md import prepare_state
 from quasistatic.md.protocol import Settings
-from quasistatic.md.triaxial import (FIELDS, LOADING, PREPARE, correlated_sem, friction_angle, path_moduli,
-                                      triaxial_compression, triaxial_summary)
+from quasistatic.md.statistics import (FIELDS, LOADING, PREPARE, autocorrelation, correlated_sem, friction_angle,
+                                        triaxial_summary)
+from quasistatic.md.tangent import path_moduli
+from quasistatic.md.triaxial import triaxial_compression
 
 D = 1e-3
 P = 1e5
@@ -117,6 +119,17 @@ def test_correlated_sem_on_block_noise():
     ell, sem = correlated_sem(w, np.linspace(0, 1, w.size))
     assert ell == pytest.approx(1 / 3999) and sem == pytest.approx(w.std() * math.sqrt(2 / 3999), rel=1e-9)
     assert all(math.isnan(v) for v in correlated_sem(np.ones(50), np.linspace(0, 1, 50)))
+
+
+def test_autocorrelation_by_fft_is_the_direct_sum():
+    """The FFT autocorrelation (zero-padded: no lag wraps around) against the direct sum
+    Σ_i x_i x_{i+k} / Σ x_i², on a correlated series (a random walk: every lag matters) and
+    on white noise, n = 2000 and an odd length: 1e-12."""
+    rng = np.random.default_rng(11)
+    for x in (np.cumsum(rng.normal(size=2000)), rng.normal(size=2000), rng.normal(size=1999) + 3.0):
+        x = x - x.mean()
+        direct = np.correlate(x, x, mode="full")[x.size - 1:] / np.dot(x, x)
+        np.testing.assert_allclose(autocorrelation(x), direct, rtol=0, atol=1e-12)
 
 
 # ------------------------------------------------------------------ MD test on a small sample
@@ -241,7 +254,7 @@ def test_test_from_another_pressure_compacts_first(tmp_path, sample):
     per check, the compaction rows are kind PREPARE with no strains, and their CPU time is
     counted; killed during the compaction and resumed, the same record bit for bit."""
     from quasistatic.md import compress_isotropic
-    from quasistatic.md.triaxial import phase_cpu
+    from quasistatic.md.statistics import phase_cpu
 
     half = compress_isotropic(sample, [P / 2], progress=False)[0]
     kw = dict(to=0.003, inertia_number=I_RATE, progress=False, settings=Settings(check_every=100))
@@ -394,7 +407,7 @@ def validation_records():
 def _validation_summaries(records):
     """{label: (summary, max of the smoothed q/P, its critical value, s)}: s the standard
     deviation of the smoothed curve over the critical window (the noise a maximum is judged by)."""
-    from quasistatic.md.triaxial import loading_rows, triaxial_summary
+    from quasistatic.md.statistics import loading_rows, triaxial_summary
 
     out = {}
     for k, record in records.items():
@@ -463,7 +476,7 @@ def test_validation_the_loose_maximum_is_the_stress_dilatancy_excess(validation_
     dilate there, and their excess over M is more than 3 of its standard errors: a real
     maximum, of the size their dilatancy demands."""
     from quasistatic.md.dilatancy import fit_stress_dilatancy, window_prediction
-    from quasistatic.md.triaxial import loading_rows
+    from quasistatic.md.statistics import loading_rows
 
     curves = {k: loading_rows(r) for k, r in validation_records.items()}
     dense = {k: c for k, c in curves.items() if k.startswith("A")}

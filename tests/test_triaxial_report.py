@@ -11,7 +11,7 @@ from quasistatic.cli import main
 from quasistatic.errors import InputError
 from quasistatic.lattices import lattice
 from quasistatic.md.comparison import compare_triaxial
-from quasistatic.md.triaxial import LOADING
+from quasistatic.md.statistics import LOADING
 
 M, K, H = 0.88, 0.9, 1e-4
 

@@ -37,7 +37,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..md.triaxial import tangent_check
+    from ..md.tangent import tangent_check
     from ._common import print_json, read_any, table
 
     amps = positive_list(args.amplitudes, "--amplitudes")

@@ -63,7 +63,8 @@ def run(args) -> int:
     import time
 
     from .. import io
-    from ..md.triaxial import path_moduli, triaxial_compression
+    from ..md.tangent import path_moduli
+    from ..md.triaxial import triaxial_compression
     from ._common import table
 
     check_rate_options(args)

@@ -122,7 +122,7 @@ def run(args) -> int:
 
 def _plots(args, records: dict, res: dict) -> None:
     from ..md.dilatancy import StressDilatancy
-    from ..md.triaxial import loading_rows
+    from ..md.statistics import loading_rows
     from ..plots import plot_stress_dilatancy, plot_triaxial
 
     if args.plot:

@@ -1,6 +1,7 @@
 """MD compaction: spheres in a periodic cell under stress control (docs/md.md).
 
-Importing this package imports numba (the kernels live in ``_kernels``).
+Importing this package imports numba (the kernels: ``neighbours``, ``forces``, ``integrate``,
+``random_fill``, over the arrays of ``layout``).
 
 Public API: :func:`prepare_state` (recipes A–D), :func:`compress_isotropic`,
 :class:`Engine` (the low-level state), :func:`random_gas`, :class:`Settings`,
@@ -14,8 +15,9 @@ from .comparison import compare_triaxial
 from .dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, window_prediction
 from .engine import Check, Engine
 from .protocol import Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas
-from .triaxial import (TangentCheck, TriaxialResult, path_moduli, tangent_check, triaxial_compression,
-                       triaxial_summary)
+from .statistics import triaxial_summary
+from .tangent import TangentCheck, path_moduli, tangent_check
+from .triaxial import TriaxialResult, triaxial_compression
 
 __all__ = ["Check", "Criteria", "Engine", "Progress", "Settings", "StressDilatancy", "TangentCheck",
            "TriaxialResult", "compact", "compare_triaxial", "compress_isotropic", "dilatancy_curve", "equilibrate",

@@ -1,7 +1,7 @@
 """Several recorded triaxial tests side by side: peak, critical state, groups, stress–dilatancy.
 
 The analysis behind ``quasistatic triaxial-report``: each record (the /log of a
-``quasistatic triaxial`` output) is summarised by :func:`~quasistatic.md.triaxial.triaxial_summary`;
+``quasistatic triaxial`` output) is summarised by :func:`~quasistatic.md.statistics.triaxial_summary`;
 records whose labels share their first letter (A1, A2 …) form a group, given as mean and
 sample standard deviation; the stress–dilatancy line q/P = M + k d
 (:mod:`quasistatic.md.dilatancy`) is fitted on the records chosen by ``calibrate`` and,
@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 from .dilatancy import fit_stress_dilatancy, window_prediction
-from .triaxial import LOADING, loading_rows, triaxial_summary
+from .statistics import LOADING, loading_rows, triaxial_summary
 
 #: per-sample values reported (keys of the summary, then of its critical state)
 SAMPLE_KEYS = ("phi_initial", "q_peak_p", "eps_peak", "phi_peak_deg", "phi_max", "eps_phi_max", "eps_a_max")

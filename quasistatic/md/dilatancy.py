@@ -12,7 +12,7 @@ approaches it from above (docs/triaxial.md, "Why the D samples show a maximum").
 
 A curve is a dict of 1-D arrays of equal length with keys ``eps_a`` (increasing),
 ``q_p`` and ``eps_v``: the loading rows of a `quasistatic triaxial` record
-(:func:`quasistatic.md.triaxial.loading_rows`) or any other code's curve.
+(:func:`quasistatic.md.statistics.loading_rows`) or any other code's curve.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .triaxial import correlated_sem, moving_average
+from .statistics import correlated_sem, moving_average
 
 KEYS = ("eps_a", "q_p", "eps_v")
 

@@ -1,9 +1,11 @@
 """The MD engine: spheres in a deformable periodic cell, state held in arrays.
 
 :class:`Engine` owns the mutable state (fractional positions, peculiar velocities, spins,
-the cell, the neighbour list with the tangential springs) and calls the kernels of
-:mod:`quasistatic.md._kernels`.  It knows nothing of protocols: those live in
-:mod:`quasistatic.md.protocol`.  Conventions: docs/md.md.
+the cell, the neighbour list with the tangential springs) and calls the numba kernels of
+:mod:`~quasistatic.md.neighbours`, :mod:`~quasistatic.md.forces` and
+:mod:`~quasistatic.md.integrate` on it (array layout: :mod:`quasistatic.md.layout`).  It
+knows nothing of protocols: those live in :mod:`quasistatic.md.protocol`.  Conventions:
+docs/md.md.
 """
 
 from __future__ import annotations
@@ -19,7 +21,14 @@ from ..errors import InputError
 from ..laws import HertzMindlin, Law, Linear, is_frictionless
 from ..packing import ContactForces, Material, Packing
 from ..resources import MAX_GRAINS, require_memory
-from . import _kernels as K
+from .forces import compute_forces
+from .integrate import kinetic, run_steps
+from .layout import (D_ALPHA, D_DT, D_NPOS, D_REBUILD, I_AXIS, I_FIRE, I_ISO, I_LAW, LAW_HERTZ, LAW_HERTZ_NO_AFFINE,
+                     LAW_HERTZ_NO_RESCALE, N_DYN, N_IPAR, N_OUT, N_PAR, O_EEL, O_HMAX, O_SIG, O_SIGK, O_SUMFN, P_C1,
+                     P_C2, P_C3, P_FIRE_ALPHA0, P_FIRE_DEC, P_FIRE_DTMAX, P_FIRE_DTMIN, P_FIRE_FALPHA, P_FIRE_INC,
+                     P_FIRE_NMIN, P_MTOT, P_MU, P_RATE, P_RATECAP, P_RMAX, P_SKIN, P_TARGET, P_TAU, P_TAUC, P_VOL,
+                     P_ZETA)
+from .neighbours import build_pairs, contacts_first, touching, transfer_history, wrap_fractional
 
 #: bytes per grain of an MD engine, the lower side: a neighbour list of 12 N pairs (96 B
 #: each: indices, images, springs), built next to the old one at each rebuild, and the
@@ -35,7 +44,7 @@ def require_md_memory(n: int) -> None:
 
 
 def law_constants(law: Law) -> tuple[int, float, float, float]:
-    """(law code, c1, c2, c3) of the kernels for a core law (see _kernels docstring)."""
+    """(law code, c1, c2, c3) of the kernels for a core law (layout.LAW_HERTZ)."""
     if isinstance(law, HertzMindlin):
         return 0, 4.0 / 3.0 * law.e_star, 2.0 * law.e_star, 8.0 * law.g_star
     if isinstance(law, Linear):
@@ -93,23 +102,23 @@ class Engine:
     skin (m, default 0.15 × mean diameter);  contact_forces : optional tangential springs;
     sort : reorder grains by cell at rebuilds (default: N ≥ 256).  Outputs (to_packing,
     contact_forces) always use the original grain order.
+
+    Two experiments on the Hertz–Mindlin law, off by default (the law), one at a time,
+    recorded in the engine state (docs/triaxial.md, benchmarks/md_triaxial_rate.py):
+    ``unloading_rescale=False`` keeps the springs as they are when a contact unloads instead
+    of rescaling them by K_T(h)/K_T(h_old) (docs/science.md §1; unloading may then release
+    more energy than was stored); ``affine_contact_velocity=False`` leaves the affine part
+    L l of the cell's deformation out of the contacts' relative velocity, as a code that
+    deforms the cell by remapping positions and uses the grains' own velocities.
     """
 
     #: default floor of the stress-control response time, in sound-crossing times of the
     #: cell: a faster feedback would drive the cell faster than the stress can follow
     CONTROL_FLOOR = 2.0
-    #: Hertz–Mindlin springs rescaled by K_T(h)/K_T(h_old) when a contact unloads (the law
-    #: of docs/science.md §1).  False: kept as they are (an experiment on the incremental
-    #: law only: unloading may then release more energy than was stored).  Read by set_law.
-    UNLOADING_RESCALE = True
-    #: the contacts' relative velocity includes the affine part L l of the cell's deformation
-    #: (the law).  False: without it, as a code that deforms the cell by remapping positions
-    #: and uses the grains' own velocities (an experiment, docs/triaxial.md).  Read by set_law.
-    AFFINE_CONTACT_VELOCITY = True
 
     def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
                  zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None,
-                 sort: bool | None = None):
+                 sort: bool | None = None, unloading_rescale: bool = True, affine_contact_velocity: bool = True):
         pos = np.ascontiguousarray(positions, dtype=float)
         rad = np.ascontiguousarray(radii, dtype=float)
         n = rad.shape[0]
@@ -118,6 +127,11 @@ class Engine:
         if n < 2:
             raise InputError("md: need at least two grains")
         require_md_memory(n)
+        if not (unloading_rescale or affine_contact_velocity):
+            raise InputError("Engine: unloading_rescale=False and affine_contact_velocity=False are separate "
+                             "experiments; switch off one at a time")
+        self.unloading_rescale = bool(unloading_rescale)
+        self.affine_contact_velocity = bool(affine_contact_velocity)
         self.n = n
         # sort grains by cell at rebuilds (cache locality); pointless below a few hundred
         self.sort = n >= 256 if sort is None else bool(sort)
@@ -135,20 +149,21 @@ class Engine:
         self.F = np.zeros((n, 3))
         self.T = np.zeros((n, 3))
         self.cnt = np.zeros(n, np.int64)
-        self.out = np.zeros(K.N_OUT)
-        self.par = np.zeros(K.N_PAR)
-        self.ipar = np.zeros(K.N_IPAR, np.int64)
-        self.dyn = np.zeros(4)  # [dt, FIRE alpha, FIRE n_positive, rebuild flag]
+        self.out = np.zeros(N_OUT)
+        self.par = np.zeros(N_PAR)
+        self.ipar = np.zeros(N_IPAR, np.int64)
+        self.dyn = np.zeros(N_DYN)  # time step, FIRE variables, rebuild flag
         d = 2.0 * float(rad.mean())
         self.skin = 0.15 * d if skin is None else float(skin)
         if not self.skin > 0:
             raise InputError(f"md: skin must be positive, got {skin!r}")
-        self.par[K.P_SKIN] = self.skin
-        self.par[K.P_RMAX] = float(rad.max())
-        self.par[K.P_VOL] = float(np.linalg.det(self.H))
-        self.par[K.P_FIRE:K.P_FIRE + 7] = [0, 0, 1.1, 0.5, 0.1, 0.99, 5]
-        self.par[K.P_TAUC] = self.CONTROL_FLOOR
-        self.par[K.P_MTOT] = float(self.mass.sum())
+        self.par[P_SKIN] = self.skin
+        self.par[P_RMAX] = float(rad.max())
+        self.par[P_VOL] = float(np.linalg.det(self.H))
+        # the FIRE constants (dt_max and dt_min are set by set_fire)
+        self.par[[P_FIRE_INC, P_FIRE_DEC, P_FIRE_ALPHA0, P_FIRE_FALPHA, P_FIRE_NMIN]] = [1.1, 0.5, 0.1, 0.99, 5]
+        self.par[P_TAUC] = self.CONTROL_FLOOR
+        self.par[P_MTOT] = float(self.mass.sum())
         self.set_law(law)
         self.set_damping(zeta)
         self.step = 0
@@ -162,78 +177,76 @@ class Engine:
 
     # ------------------------------------------------------------------ settings
     def set_law(self, law: Law) -> None:
+        """Contact law of the next steps (with the engine's law experiment, if any)."""
         code, c1, c2, c3 = law_constants(law)
-        if not (self.UNLOADING_RESCALE or self.AFFINE_CONTACT_VELOCITY):
-            raise InputError("Engine: UNLOADING_RESCALE and AFFINE_CONTACT_VELOCITY are separate experiments; "
-                             "switch off one at a time")
-        if code == K.LAW_HERTZ and not self.UNLOADING_RESCALE:
-            code = K.LAW_HERTZ_NO_RESCALE
-        if code == K.LAW_HERTZ and not self.AFFINE_CONTACT_VELOCITY:
-            code = K.LAW_HERTZ_NO_AFFINE
+        if code == LAW_HERTZ and not self.unloading_rescale:
+            code = LAW_HERTZ_NO_RESCALE
+        if code == LAW_HERTZ and not self.affine_contact_velocity:
+            code = LAW_HERTZ_NO_AFFINE
         self.law = law
-        self.ipar[K.I_LAW] = code
-        self.par[[K.P_C1, K.P_C2, K.P_C3, K.P_MU]] = [c1, c2, c3, law.mu]
+        self.ipar[I_LAW] = code
+        self.par[[P_C1, P_C2, P_C3, P_MU]] = [c1, c2, c3, law.mu]
 
     def set_damping(self, zeta: float) -> None:
         zeta = float(zeta)
         if not 0.0 <= zeta < 1.0:
             raise InputError(f"md: damping zeta must lie in [0, 1), got {zeta!r}")
         self.zeta = zeta
-        self.par[K.P_ZETA] = zeta
+        self.par[P_ZETA] = zeta
 
     def set_dt(self, dt: float) -> None:
         if not dt > 0:
             raise InputError(f"md: time step must be positive, got {dt!r}")
         self.dt = float(dt)
-        self.dyn[0] = self.dt
+        self.dyn[D_DT] = self.dt
 
     def set_fixed_cell(self) -> None:
         """No cell motion (constant volume and shape)."""
-        self.ipar[K.I_ISO] = 0
-        self.ipar[K.I_AXIS:K.I_AXIS + 3] = 0
-        self.par[K.P_RATE:K.P_RATE + 3] = 0.0
-        self.par[K.P_TAU] = 1.0
-        self.par[K.P_RATECAP] = 0.0
+        self.ipar[I_ISO] = 0
+        self.ipar[I_AXIS:I_AXIS + 3] = 0
+        self.par[P_RATE:P_RATE + 3] = 0.0
+        self.par[P_TAU] = 1.0
+        self.par[P_RATECAP] = 0.0
 
     def set_pressure_control(self, pressure: float, tau: float, rate_cap: float) -> None:
         """Isotropic control: L = (P − P*) / (3 B_aff τ'), |L| ≤ rate_cap (1/s), τ' = max(τ,
         control_floor × the sound-crossing time of the cell at B_aff) (s)."""
-        self.ipar[K.I_ISO] = 1
-        self.par[K.P_TARGET:K.P_TARGET + 3] = float(pressure)
-        self.par[K.P_TAU] = float(tau)
-        self.par[K.P_RATECAP] = float(rate_cap)
+        self.ipar[I_ISO] = 1
+        self.par[P_TARGET:P_TARGET + 3] = float(pressure)
+        self.par[P_TAU] = float(tau)
+        self.par[P_RATECAP] = float(rate_cap)
 
     @property
     def control_floor(self) -> float:
         """Floor of the control response time τ', in sound-crossing times of the cell (0 = none)."""
-        return float(self.par[K.P_TAUC])
+        return float(self.par[P_TAUC])
 
     @control_floor.setter
     def control_floor(self, crossings: float) -> None:
         crossings = float(crossings)
         if not crossings >= 0.0:
             raise InputError(f"md: control floor must be >= 0 sound-crossing times, got {crossings!r}")
-        self.par[K.P_TAUC] = crossings
+        self.par[P_TAUC] = crossings
 
     def set_axis_control(self, stress, controlled, rates, tau: float, rate_cap: float) -> None:
         """Per-axis control: stress-controlled axes (bool (3,)) follow targets ``stress`` (3,) Pa
         with L_aa = (σ_aa − σ*_a)/(M_a τ); the others get the prescribed ``rates`` (3,) 1/s."""
-        self.ipar[K.I_ISO] = 0
-        self.ipar[K.I_AXIS:K.I_AXIS + 3] = np.asarray(controlled, dtype=bool).astype(np.int64)
-        self.par[K.P_TARGET:K.P_TARGET + 3] = np.asarray(stress, dtype=float)
-        self.par[K.P_RATE:K.P_RATE + 3] = np.asarray(rates, dtype=float)
-        self.par[K.P_TAU] = float(tau)
-        self.par[K.P_RATECAP] = float(rate_cap)
+        self.ipar[I_ISO] = 0
+        self.ipar[I_AXIS:I_AXIS + 3] = np.asarray(controlled, dtype=bool).astype(np.int64)
+        self.par[P_TARGET:P_TARGET + 3] = np.asarray(stress, dtype=float)
+        self.par[P_RATE:P_RATE + 3] = np.asarray(rates, dtype=float)
+        self.par[P_TAU] = float(tau)
+        self.par[P_RATECAP] = float(rate_cap)
 
     def set_fire(self, active: bool, dt_max_factor: float = 2.0) -> None:
         """FIRE velocity rules on (True) or plain damped MD (False); dt bounded by
         [0.02, dt_max_factor] × the reference step."""
-        self.ipar[K.I_FIRE] = int(bool(active))
-        self.par[K.P_FIRE] = dt_max_factor * self.dt
-        self.par[K.P_FIRE + 1] = 0.02 * self.dt
-        self.dyn[0] = self.dt
-        self.dyn[1] = self.par[K.P_FIRE + 4]
-        self.dyn[2] = 0.0
+        self.ipar[I_FIRE] = int(bool(active))
+        self.par[P_FIRE_DTMAX] = dt_max_factor * self.dt
+        self.par[P_FIRE_DTMIN] = 0.02 * self.dt
+        self.dyn[D_DT] = self.dt
+        self.dyn[D_ALPHA] = self.par[P_FIRE_ALPHA0]
+        self.dyn[D_NPOS] = 0.0
 
     # ------------------------------------------------------------------ derived
     @property
@@ -266,15 +279,15 @@ class Engine:
         else:
             rs = 0.5 * float(self.radii.min())
             h = float(law.overlap_for_force(pressure * self.mean_diameter**2, rs))
-            h = max(h, float(self.out[K.O_HMAX]))
+            h = max(h, float(self.out[O_HMAX]))
             kn = float(law.normal_stiffness(h, rs))
         return math.pi * math.sqrt(ms / kn)
 
     def stress(self, kinetic: bool = True) -> np.ndarray:
         """Current stress (3, 3) Pa, compression positive (contact + kinetic part)."""
-        sig = self.out[K.O_SIG:K.O_SIG + 9].reshape(3, 3).copy()
+        sig = self.out[O_SIG:O_SIG + 9].reshape(3, 3).copy()
         if kinetic:
-            sig += self.out[K.O_SIGK:K.O_SIGK + 9].reshape(3, 3)
+            sig += self.out[O_SIGK:O_SIGK + 9].reshape(3, 3)
         return sig / self.volume
 
     @property
@@ -283,7 +296,7 @@ class Engine:
 
     @property
     def elastic_energy(self) -> float:
-        return float(self.out[K.O_EEL])
+        return float(self.out[O_EEL])
 
     # ------------------------------------------------------------------ neighbour list
     def _alloc_pairs(self, cap: int) -> None:
@@ -312,7 +325,7 @@ class Engine:
         carry the springs, recompute forces (``update = 1``: the force evaluation of a step;
         0: a static evaluation)."""
         shift = np.zeros((self.n, 3), np.int64)
-        K.wrap_fractional(self.s, shift)
+        wrap_fractional(self.s, shift)
         # springs to carry, as an "old pair list" in the wrapped frame, current indices
         if initial_forces is not None:
             oi, oj, ok, oft, onold, ohold = self._carried(initial_forces, shift)
@@ -328,17 +341,17 @@ class Engine:
             pi = np.zeros(self.cap, np.int64)
             pj = np.zeros(self.cap, np.int64)
             pk = np.zeros((self.cap, 3), np.int64)
-            npair = K.build_pairs(self.s, self.radii, self.H, self.skin, ncell, pi, pj, pk)
+            npair = build_pairs(self.s, self.radii, self.H, self.skin, ncell, pi, pj, pk)
             if npair >= 0:
                 break
             self.cap *= 2
-        K.contacts_first(self.s, self.radii, self.H, pi, pj, pk, npair)  # predictable branch in the force loop
+        contacts_first(self.s, self.radii, self.H, pi, pj, pk, npair)  # predictable branch in the force loop
         ft = np.zeros((self.cap, 3))
         nold = np.zeros((self.cap, 3))
         hold = np.zeros(self.cap)
         old = [np.ascontiguousarray(a) for a in (oi, oj, ok, oft, onold, ohold)]
-        lost = K.transfer_history(self.n, *old, len(oi), np.zeros((self.n, 3), np.int64),
-                                  pi, pj, pk, ft, nold, hold, npair)
+        lost = transfer_history(self.n, *old, len(oi), np.zeros((self.n, 3), np.int64),
+                                pi, pj, pk, ft, nold, hold, npair)
         if lost and initial_forces is None:  # pragma: no cover - would be a bug of the list
             raise RuntimeError(f"md: {lost} contacts lost at a neighbour-list rebuild")
         self.pi, self.pj, self.pk, self.ft, self.nold, self.hold, self.npair = pi, pj, pk, ft, nold, hold, npair
@@ -385,11 +398,11 @@ class Engine:
         return i, j, k, t, nrm, h
 
     def _forces(self, update: int) -> None:
-        K.compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
-                         self.ft, self.nold, self.hold, self.npair, self.ipar[K.I_LAW], self.par[K.P_C1],
-                         self.par[K.P_C2], self.par[K.P_C3], self.par[K.P_MU], self.par[K.P_ZETA], self.dyn[0],
-                         update, self.F, self.T, self.cnt, self.out)
-        K.kinetic(self.v, self.w, self.mass, self.inertia, self.out)
+        compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
+                       self.ft, self.nold, self.hold, self.npair, self.ipar[I_LAW], self.par[P_C1],
+                       self.par[P_C2], self.par[P_C3], self.par[P_MU], self.par[P_ZETA], self.dyn[D_DT],
+                       update, self.F, self.T, self.cnt, self.out)
+        kinetic(self.v, self.w, self.mass, self.inertia, self.out)
 
     # ------------------------------------------------------------------ dynamics
     def run(self, nsteps: int) -> None:
@@ -399,16 +412,16 @@ class Engine:
         done = 0
         nsteps = int(nsteps)
         while done < nsteps:
-            t0 = self.dyn[0]
-            k = K.run_steps(nsteps - done, self.s, self.v, self.w, self.F, self.T, self.radii, self.mass,
-                            self.inertia, self.H, self.Hinv, self.L, self.sref, self.Fref, self.pi, self.pj,
-                            self.pk, self.ft, self.nold, self.hold, self.npair, self.cnt, self.par, self.ipar,
-                            self.dyn, self.out)
+            t0 = self.dyn[D_DT]
+            k = run_steps(nsteps - done, self.s, self.v, self.w, self.F, self.T, self.radii, self.mass,
+                          self.inertia, self.H, self.Hinv, self.L, self.sref, self.Fref, self.pi, self.pj,
+                          self.pk, self.ft, self.nold, self.hold, self.npair, self.cnt, self.par, self.ipar,
+                          self.dyn, self.out)
             done += k
             self.step += k
             # time: exact without FIRE; with FIRE the step varies (sum is approximate to the last call)
-            self.time += k * (t0 if not self.ipar[K.I_FIRE] else 0.5 * (t0 + self.dyn[0]))
-            if self.dyn[3]:
+            self.time += k * (t0 if not self.ipar[I_FIRE] else 0.5 * (t0 + self.dyn[D_DT]))
+            if self.dyn[D_REBUILD]:
                 self._rebuild()
 
     def rebuild(self) -> None:
@@ -420,7 +433,7 @@ class Engine:
         contacts that open are dropped at the next force evaluation."""
         self.H *= float(factor)
         self.Hinv = np.linalg.inv(self.H)
-        self.par[K.P_VOL] = self.volume
+        self.par[P_VOL] = self.volume
         self._rebuild(update=0)
         opened = ~self.contact_mask()  # contacts that opened forget their springs
         self.hold[:self.npair][opened] = 0.0
@@ -430,7 +443,7 @@ class Engine:
     def contact_mask(self) -> np.ndarray:
         """Boolean mask over the pair list: pairs overlapping now."""
         flag = np.empty(self.npair, bool)
-        K.touching(self.s, self.radii, self.H, self.pi, self.pj, self.pk, self.npair, flag)
+        touching(self.s, self.radii, self.H, self.pi, self.pj, self.pk, self.npair, flag)
         return flag
 
     def check(self, frictionless: bool | None = None) -> Check:
@@ -444,22 +457,22 @@ class Engine:
         T = np.zeros_like(self.T)
         cnt = np.zeros_like(self.cnt)
         out = self.out.copy()
-        K.compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
-                         self.ft, self.nold, self.hold, self.npair, self.ipar[K.I_LAW], self.par[K.P_C1],
-                         self.par[K.P_C2], self.par[K.P_C3], self.par[K.P_MU], 0.0, self.dyn[0], 0, F, T, cnt, out)
+        compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
+                       self.ft, self.nold, self.hold, self.npair, self.ipar[I_LAW], self.par[P_C1],
+                       self.par[P_C2], self.par[P_C3], self.par[P_MU], 0.0, self.dyn[D_DT], 0, F, T, cnt, out)
         mask = self.contact_mask()
         pairs = _Pairs(self.pi[:self.npair][mask], self.pj[:self.npair][mask])
         ratt = rattlers(pairs, self.n, fr)
         nc = len(pairs)
-        fmean = out[K.O_SUMFN] / nc if nc else 0.0
+        fmean = out[O_SUMFN] / nc if nc else 0.0
         active = ~ratt
         if fmean > 0 and active.any():
             fres = float(np.sqrt(np.einsum("ij,ij->i", F[active], F[active])).max() / fmean)
             tres = float(np.sqrt(np.einsum("ij,ij->i", T[active], T[active])).max() / (fmean * self.mean_diameter))
         else:
             fres = tres = math.inf
-        sig = out[K.O_SIG:K.O_SIG + 9].reshape(3, 3) / self.volume
-        eel = out[K.O_EEL]
+        sig = out[O_SIG:O_SIG + 9].reshape(3, 3) / self.volume
+        eel = out[O_EEL]
         # kinetic energy of the non-rattlers only: a rattler may keep spinning or flying in
         # its cage without affecting the static state (its velocity is dropped on output)
         ek = float(0.5 * np.sum(self.mass[active, None] * self.v[active] ** 2)
@@ -529,7 +542,8 @@ class Engine:
         d = {name: np.array(getattr(self, name)) for name in self._STATE}
         d.update(npair=self.npair, step=self.step, time=self.time, n_rebuilds=self.n_rebuilds, cap=self.cap,
                  skin=self.skin, density=self.density, zeta=self.zeta, dt=getattr(self, "dt", 0.0),
-                 law=self.law.to_dict(), sort=self.sort)
+                 law=self.law.to_dict(), sort=self.sort, unloading_rescale=self.unloading_rescale,
+                 affine_contact_velocity=self.affine_contact_velocity)
         return d
 
     @classmethod
@@ -541,6 +555,9 @@ class Engine:
             setattr(self, name, np.array(d[name]))
         self.n = int(self.radii.shape[0])
         self.sort = bool(d["sort"])
+        # states saved before the law experiments were engine options hold the law
+        self.unloading_rescale = bool(d.get("unloading_rescale", True))
+        self.affine_contact_velocity = bool(d.get("affine_contact_velocity", True))
         for name in ("npair", "step", "n_rebuilds", "cap"):
             setattr(self, name, int(d[name]))
         for name in ("time", "skin", "density", "zeta", "dt"):

@@ -24,9 +24,10 @@ from ..contacts import MAX_RELATIVE_OVERLAP
 from ..errors import ConvergenceError, InputError, LawValidityError
 from ..laws import HertzMindlin, Law, is_frictionless
 from ..packing import Material, Packing
-from . import _kernels as K
 from .checkpoint import load_checkpoint, save_checkpoint
 from .engine import Check, Engine, require_md_memory
+from .layout import D_DT, P_RATECAP, P_TAU
+from .random_fill import rsa_fill
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,7 @@ class Settings:
     inertia_gas: rate cap (as an inertia number I = ε̇ √(m/(P d))) while Φ < phi_dense;
     inertia: rate cap of the compaction once Φ ≥ phi_dense, and of the equilibration;
     tau: response time of the stress controller, in inertial times (floored at twice the
-    sound-crossing time of the cell, see _kernels.control_rates), frictionless phases;
+    sound-crossing time of the cell, see integrate.control_rates), frictionless phases;
     tau_frictional: the same with friction — a slower approach to the target pressure
     gives denser frictional states (docs/md.md, validation), a frictionless assembly
     hardly depends on it;
@@ -313,7 +314,7 @@ class Run:
         lg["force_residual"].append(c.force_residual)
         lg["torque_residual"].append(c.torque_residual)
         lg["kinetic"].append(c.kinetic)
-        lg["dt"].append(float(self.engine.dyn[0]))
+        lg["dt"].append(float(self.engine.dyn[D_DT]))
 
     def log_arrays(self) -> dict:
         return {k: np.asarray(v) for k, v in self.log.items()}
@@ -386,7 +387,7 @@ def random_gas(n: int, phi: float, diameter: float, rng=None, density: float = 2
     placed = 0
     for _ in range(200):
         cand = rng.random((4 * n, 3))
-        placed = K.rsa_fill(s, rad, H, cand, placed, n, nc)
+        placed = rsa_fill(s, rad, H, cand, placed, n, nc)
         if placed == n:
             break
     else:  # pragma: no cover - not reached for phi ≤ 0.35
@@ -452,9 +453,9 @@ def compact(run: Run, name: str, pressure: float, law: Law, *, zeta: float | Non
         # compress at the cap (no modulus-based gain, no sound-crossing floor).  Both depend
         # on the current state only, so a resumed run continues bit for bit.
         if c.phi >= s.phi_dense:
-            eng.par[K.P_RATECAP] = s.inertia / ti
+            eng.par[P_RATECAP] = s.inertia / ti
         far = c.pressure < s.far_pressure * pressure
-        eng.par[K.P_TAU] = 1e-9 * ti if far else _tau(s, law) * ti
+        eng.par[P_TAU] = 1e-9 * ti if far else _tau(s, law) * ti
         eng.control_floor = 0.0 if far else eng.CONTROL_FLOOR
         # time step follows the overlaps
         eng.set_dt(_dt(eng, s, pressure))

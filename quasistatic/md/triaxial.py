@@ -1,4 +1,4 @@
-"""Triaxial compression by MD, moduli along its path, and the unloading-tangent check.
+"""Triaxial compression by MD: the protocol.
 
 Conventions (docs/triaxial.md): axis 3 (index 2) is the axial axis; strains and stresses
 are compression positive: ε_i = 1 − H_ii/H0_ii (H the rectangular cell, H0 its value at
@@ -16,6 +16,10 @@ Lateral stress control: the kernel's per-axis proportional controller (L_aa = (�
 M_a τ L_aa — tens of per cent of P at I = 1e-3, since M_a ~ 1e4 P — so each loading chunk
 ends with an integral correction of the targets handed to the kernel,
 σ*_a ← σ*_a − (Δt/T_I)(σ̄_aa − P), σ̄ the stress averaged over the chunk.
+
+The statistics of its record (peak, critical state, costs) are in
+:mod:`quasistatic.md.statistics`, the checks of the static method along its path (moduli of
+the saved states, the tangent check) in :mod:`quasistatic.md.tangent`.
 """
 
 from __future__ import annotations
@@ -28,40 +32,23 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..backbone import rattlers
-from ..elasticity import elastic_tensor, isotropic_projection, triaxial_response
-from ..errors import ConvergenceError, InputError, QuasistaticError
+from ..errors import ConvergenceError, InputError
 from ..laws import is_frictionless
 from ..packing import Packing
-from . import _kernels as K
+from ..validation import positive
 from .engine import Check, Engine, _Pairs
+from .layout import P_TARGET
 from .protocol import Criteria, Run, Settings, _dt, _tau, check_law_validity, check_target_pressure, compact
+from .statistics import FIELDS, HOLD, LOADING, PREPARE, loading_rows, triaxial_summary, work_steps
 
 AXIAL = 2  # 0-based index of the axial axis (axis 3)
 LATERAL = (0, 1)
-
-#: columns added to the run log (one value per check, as the Run's own columns)
-FIELDS = ("kind", "eps_a", "eps_1", "eps_2", "eps_v", "q_p", "s1_p", "s2_p", "s3_p", "q_static_p", "n3_2", "n3_4",
-          "cpu_s")
-#: values of the "kind" column
-PREPARE, LOADING, HOLD = 0, 1, 2
 
 #: stress samples per loading chunk (the chunk-mean stress drives the integral control)
 SAMPLES = 10
 
 
 # =============================================================================== helpers
-def _positive(name: str, value, allow_none: bool = False):
-    if value is None and allow_none:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise InputError(f"{name} must be positive and finite, got {value!r}")
-    return v
-
-
 def _rectangular(packing: Packing, what: str) -> None:
     h = np.asarray(packing.box.matrix, dtype=float)
     off = h - np.diag(np.diag(h))
@@ -101,11 +88,6 @@ def normal_moments(eng: Engine, frictionless: bool = False) -> tuple[float, floa
     return float(x2.mean()), float((x2 * x2).mean())
 
 
-def friction_angle(q_over_p: float) -> float:
-    """φ (degrees) from q/P = 2 sin φ / (1 − sin φ), i.e. sin φ = (q/P) / (2 + q/P)."""
-    return float(np.degrees(np.arcsin(q_over_p / (2.0 + q_over_p))))
-
-
 def _add_fields(run: Run) -> None:
     """Add the triaxial columns to the run log; the CPU clock continues that of a resumed run."""
     for name in FIELDS:
@@ -136,30 +118,6 @@ def _pad_compaction_rows(run: Run, cpu0: float) -> None:
         else:
             pad = [math.nan] * missing
         run.log[name][:0] = pad
-
-
-def phase_range(record: dict, column: str, kind: int | None = None) -> float:
-    """Sum over the phases of a record (those of ``kind`` only, if given) of the range of
-    ``column``: the work done when a column restarts with a phase (the engine's step counter
-    goes back when a hold or a tangent-check amplitude restarts from a stored state)."""
-    phase, values = np.asarray(record["phase"]), np.asarray(record[column])
-    kinds = np.asarray(record["kind"]) if kind is not None else None
-    total = 0.0
-    for p in np.unique(phase):
-        sel = phase == p
-        if kind is None or kinds[sel][0] == kind:
-            total += float(values[sel].max() - values[sel].min())
-    return total
-
-
-def work_steps(record: dict, kind: int | None = None) -> int:
-    """MD steps done in all phases of a record (of ``kind`` only, if given)."""
-    return int(phase_range(record, "step", kind))
-
-
-def phase_cpu(record: dict, kind: int | None = None) -> float:
-    """CPU seconds spent in the phases of a record (process time, resumed runs included)."""
-    return phase_range(record, "cpu_s", kind)
 
 
 def _row(eng: Engine, c: Check, kind: int, pressure: float, h0, mean_stress, frictionless: bool) -> dict:
@@ -249,7 +207,7 @@ def _chunk(e: Engine, n: int) -> np.ndarray:
 def _integral(e: Engine, mean: np.ndarray, targets, axes, duration: float, gain: float) -> None:
     """Integral action on the controller targets: σ*_kernel ← σ*_kernel − gain Δt (σ̄ − σ*)."""
     for a in axes:
-        e.par[K.P_TARGET + a] -= duration * gain * (mean[a, a] - targets[a])
+        e.par[P_TARGET + a] -= duration * gain * (mean[a, a] - targets[a])
 
 
 def _relax(run: Run, name: str, pressure: float, targets, axes, rates, criteria: Criteria, *, zeta: float,
@@ -322,113 +280,20 @@ class TriaxialResult:
         return loading_rows(self.record)
 
 
-def loading_rows(record: dict) -> dict:
-    """Rows of a triaxial record with kind == LOADING (dict of 1-D arrays)."""
-    kind = np.asarray(record["kind"])
-    sel = kind == LOADING
-    # a loading phase after a hold starts from the state that ended the previous one: same step
-    step = np.asarray(record["step"])
-    idx = np.nonzero(sel)[0]
-    dup = idx[1:][step[idx[1:]] == step[idx[:-1]]]
-    sel[dup] = False
-    return {k: np.asarray(v)[sel] for k, v in record.items() if np.asarray(v).shape == kind.shape}
-
-
-def moving_average(x: np.ndarray, eps: np.ndarray, width: float) -> np.ndarray:
-    """Mean of x over the rows with ε in [ε_k − width/2, ε_k + width/2] (the record is
-    sampled uniformly in time, hence nearly so in ε)."""
-    c = np.concatenate([[0.0], np.cumsum(x)])
-    lo = np.searchsorted(eps, eps - 0.5 * width, side="left")
-    hi = np.searchsorted(eps, eps + 0.5 * width, side="right")
-    return (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
-
-
-def correlated_sem(x: np.ndarray, eps: np.ndarray) -> tuple[float, float]:
-    """(ℓ, standard error of the mean of x) for a noisy record x(ε) sampled nearly uniformly.
-
-    ℓ: the lag in ε over which the autocorrelation of x − x̄ stays above 1/e; the mean then
-    has about (ε_max − ε_min)/(2ℓ) independent values, so s.e. = std · √(min(1, 2ℓ/Δε)).
-    NaN for fewer than 8 samples or a constant record.
-    """
-    x = np.asarray(x, float)
-    span = float(eps[-1] - eps[0]) if len(eps) > 1 else 0.0
-    if x.size < 8 or np.ptp(x) == 0 or span <= 0:
-        return math.nan, math.nan
-    x = x - x.mean()
-    ac = np.correlate(x, x, mode="full")[x.size - 1:] / np.dot(x, x)
-    below = np.nonzero(ac < math.exp(-1.0))[0]
-    ell = float(below[0] * span / (x.size - 1)) if below.size else span
-    return ell, float(x.std() * math.sqrt(min(1.0, 2.0 * ell / span)))
-
-
-def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: float = 0.1,
-                     critical_from: float | None = None) -> dict:
-    """Peak, critical state and boundary-condition statistics of a triaxial record.
-
-    smooth: width in ε_a of the moving average used to locate the peak (the raw chunk means
-    fluctuate, and the maximum of noisy data is biased upwards); critical_window: the last
-    stretch of ε_a averaged as the critical state (only if the test went beyond twice that);
-    critical_from: average over ε_a ≥ this instead (tests carried to large strains).
-    Friction angles from q/P = 2 sin φ/(1 − sin φ).  Lateral stress: mean and r.m.s. of
-    σ̄_aa/P − 1 over the loading rows, and the worst mean over windows of ε_a width ``smooth``.
-    Critical state: means over the window, q/P's standard deviation, the standard error of
-    its mean (:func:`correlated_sem`) and the standard deviation of the smoothed curve there
-    (``q_smooth_std``: the noise against which a maximum of the smoothed curve is judged).
-    ``phi_max``: the densest state of the loading (the end of contraction) and its ε_a.
-    """
-    r = loading_rows(record)
-    ea = r["eps_a"]
-    if ea.size < 2:
-        return {"n_rows": int(ea.size)}
-    q = r["q_p"]
-    qs = moving_average(q, ea, smooth)
-    k = int(np.argmax(qs))
-    out = {"n_rows": int(ea.size), "eps_a_max": float(ea[-1]), "q_peak_p": float(qs[k]), "eps_peak": float(ea[k]),
-           "phi_peak_deg": friction_angle(float(qs[k])), "ev_max": float(np.max(r["eps_v"])),
-           "ev_final": float(r["eps_v"][-1]), "phi_initial": float(r["phi"][0]), "smooth": smooth,
-           "phi_max": float(np.max(r["phi"])), "eps_phi_max": float(ea[int(np.argmax(r["phi"]))]),
-           "phi_at_peak": float(r["phi"][k])}
-    lat = np.concatenate([r["s1_p"] - 1.0, r["s2_p"] - 1.0])
-    win = np.maximum(np.abs(moving_average(r["s1_p"] - 1.0, ea, smooth)),
-                     np.abs(moving_average(r["s2_p"] - 1.0, ea, smooth)))
-    out["lateral"] = {"mean": float(lat.mean()), "rms": float(np.sqrt(np.mean(lat**2))),
-                      "worst_window_mean": float(win[ea >= smooth].max()) if np.any(ea >= smooth) else math.nan}
-    if critical_from is not None:
-        start = critical_from if ea[-1] > critical_from else math.inf
-    else:
-        start = ea[-1] - critical_window if ea[-1] >= 2 * critical_window else math.inf
-    cs = ea >= start
-    if np.count_nonzero(cs) >= 2:
-        qc = q[cs]
-        # dilatancy in the window: slope of ε_v(ε_a) by least squares (≈ 0 at the critical state)
-        slope = float(np.polyfit(ea[cs], r["eps_v"][cs], 1)[0])
-        ell, sem = correlated_sem(qc, ea[cs])
-        out["critical"] = {
-            "window": [float(ea[cs][0]), float(ea[-1])], "q_p": float(qc.mean()), "q_p_std": float(qc.std()),
-            "q_p_sem": sem, "correlation_length": ell, "q_smooth_std": float(qs[cs].std()),
-            "phi_deg": friction_angle(float(qc.mean())), "solid_fraction": float(r["phi"][cs].mean()),
-            "solid_fraction_std": float(r["phi"][cs].std()), "zstar": float(r["zstar"][cs].mean()),
-            "n3_2": float(np.nanmean(r["n3_2"][cs])), "n3_4": float(np.nanmean(r["n3_4"][cs])),
-            "dilatancy": -slope,
-        }
-        out["peak_over_critical"] = float(qs[k] / qc.mean()) if qc.mean() > 0 else math.nan
-    return out
-
-
 def _axial_rate(eng: Engine, pressure: float, strain_rate, inertia_number) -> tuple[float, float]:
     """(ε̇ in 1/s, I) from exactly one of strain_rate, inertia_number."""
     if (strain_rate is None) == (inertia_number is None):
         raise InputError("give exactly one of strain_rate (1/s) and inertia_number")
     ti = eng.inertial_time(pressure)
     if strain_rate is not None:
-        rate = _positive("strain_rate", strain_rate)
+        rate = positive("strain_rate", strain_rate)
         return rate, rate * ti
-    inertia = _positive("inertia_number", inertia_number)
+    inertia = positive("inertia_number", inertia_number)
     return inertia / ti, inertia
 
 
 def _save_points(save_at, to: float) -> list[float]:
-    pts = sorted({_positive("save_at", x) for x in (save_at or ())})
+    pts = sorted({positive("save_at", x) for x in (save_at or ())})
     bad = [x for x in pts if x >= to]
     if bad:
         raise InputError(f"save_at values must lie below the final strain to = {to:g}, got {bad}")
@@ -439,7 +304,8 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
                          inertia_number: float | None = None, save_at=(), zeta: float = 0.98,
                          integral_time: float = 1.0, sound_floor: float = 0.5, hold: str = "stress",
                          hold_inertial_times: float = 100.0, settings: Settings | None = None, progress=True,
-                         checkpoint=None, checkpoint_interval: float = 60.0) -> TriaxialResult:
+                         checkpoint=None, checkpoint_interval: float = 60.0, unloading_rescale: bool = True,
+                         affine_contact_velocity: bool = True) -> TriaxialResult:
     """Triaxial compression of ``packing`` (its law, μ and springs kept) at confining
     pressure ``pressure`` (Pa) up to the axial strain ``to``.
 
@@ -455,30 +321,36 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
     falling back to "strain" if it does not converge within ``hold_inertial_times``) or
     "strain" (axial strain fixed, lateral stresses held).  Criteria, time step, check
     interval and caps: ``settings`` (protocol.Settings).  ``checkpoint``: a path; an
-    existing checkpoint of the same test is resumed.
+    existing checkpoint of the same test is resumed.  ``unloading_rescale``,
+    ``affine_contact_velocity``: the engine's law experiments (:class:`Engine`; default the
+    law), for benchmarks/md_triaxial_rate.py.
     """
     s = Settings() if settings is None else settings
-    pressure = _positive("pressure", pressure)
-    to = _positive("to (final axial strain)", to)
+    pressure = positive("pressure", pressure)
+    to = positive("to (final axial strain)", to)
     if to >= 1.0:
         raise InputError(f"to (final axial strain) must be below 1, got {to!r}")
     points = _save_points(save_at, to)
     if hold not in ("stress", "strain"):
         raise InputError(f"hold must be 'stress' or 'strain', got {hold!r}")
-    integral_time = _positive("integral_time", integral_time)
-    sound_floor = _positive("sound_floor", sound_floor)
-    hold_inertial_times = _positive("hold_inertial_times", hold_inertial_times)
+    integral_time = positive("integral_time", integral_time)
+    sound_floor = positive("sound_floor", sound_floor)
+    hold_inertial_times = positive("hold_inertial_times", hold_inertial_times)
     if not 0.0 <= zeta < 1.0:
         raise InputError(f"zeta must lie in [0, 1), got {zeta!r}")
     _rectangular(packing, "the triaxial test")
     law = packing.material.law
     check_target_pressure(law, pressure, 2.0 * float(packing.radii.mean()), "triaxial")
-    probe = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()))
+    experiments = {k: False for k, on in (("unloading_rescale", unloading_rescale),
+                                          ("affine_contact_velocity", affine_contact_velocity)) if not on}
+    probe = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()), **experiments)
     rate, inertia = _axial_rate(probe, pressure, strain_rate, inertia_number)
+    # a law experiment is part of the test's identity (a checkpoint of the law is not resumed
+    # by an experiment); the law's tests keep the metadata they always had
     meta = {"triaxial": True, "pressure": pressure, "strain_rate": rate, "to": to, "save_at": points, "zeta": zeta,
             "integral_time": integral_time, "sound_floor": sound_floor, "hold": hold,
             "hold_inertial_times": hold_inertial_times, "settings": s.to_dict(), "n": packing.n,
-            "start": _fingerprint(packing)}
+            "start": _fingerprint(packing), **experiments}
     t_cpu = _time.process_time()
     run = Run(None, s, progress=progress, checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
               final_frictionless=is_frictionless(law), meta=meta)
@@ -625,242 +497,3 @@ def _fail(run: Run, what: str, c: Check):
     err.check = c
     err.log = run.log_arrays()
     raise err
-
-
-# =============================================================================== moduli along the path
-VOIGT_COMPONENTS = {"C11": (0, 0), "C22": (1, 1), "C33": (2, 2), "C12": (0, 1), "C13": (0, 2), "C23": (1, 2),
-                    "C44": (3, 3), "C55": (4, 4), "C66": (5, 5)}
-
-
-def path_moduli(states, strains=None, *, sliding: str = "elastic") -> dict:
-    """Tangent tensors of equilibrated states (the saved states of a triaxial test).
-
-    Returns {"eps_a": (k,), "C11" … "C66": (k,) Pa (NaN where the tensor could not be
-    computed), "B", "G" (Voigt averages), "dq_deps_a", "dev_deps_a" (static triaxial
-    prediction), "n_sliding", "errors": list of messages or None}.  Off-diagonal components
-    are the symmetric parts (C_ab + C_ba)/2 (with prestress C lacks major symmetry at O(σ)).
-    """
-    states = list(states)
-    eps = [float(p.metadata.get("eps_a", math.nan)) for p in states] if strains is None else [float(e) for e in strains]
-    out = {"eps_a": np.asarray(eps)}
-    names = list(VOIGT_COMPONENTS) + ["B", "G", "dq_deps_a", "dev_deps_a", "n_sliding"]
-    for nm in names:
-        out[nm] = np.full(len(states), math.nan)
-    out["errors"] = []
-    for k, p in enumerate(states):
-        try:
-            r = elastic_tensor(p, sliding=sliding)
-        except QuasistaticError as exc:
-            out["errors"].append(f"state {k}: {exc}")
-            continue
-        out["errors"].append(None)
-        cv = np.asarray(r.voigt)
-        for nm, (a, b) in VOIGT_COMPONENTS.items():
-            out[nm][k] = 0.5 * (cv[a, b] + cv[b, a])
-        out["B"][k], out["G"][k] = isotropic_projection(cv)
-        out["dq_deps_a"][k], out["dev_deps_a"][k] = triaxial_response(cv, AXIAL)
-        out["n_sliding"][k] = r.n_sliding
-    return out
-
-
-# =============================================================================== tangent check
-@dataclass(frozen=True)
-class TangentCheck:
-    """Measured triaxial slopes at small amplitudes against the static prediction.
-
-    Arrays (k,) over ``amplitudes``: ``strain`` the axial strain reached, ``dq_load``,
-    ``dev_load`` the loading slopes (q(δ) − q0)/δ (Pa) and ε_v(δ)/δ, ``dq_unload``,
-    ``dev_unload`` those of the return to ε_a = 0, ``err_*`` their relative deviations
-    from the prediction ``predicted`` = (dq/dε_a, dε_v/dε_a) of triaxial_response(C);
-    ``isotropic`` = (E, 1 − 2ν) of the isotropic projection; ``contacts_changed`` the
-    number of contacts made or lost at +δ; ``sliding`` the contacts at the Coulomb limit
-    at +δ; ``criteria`` the equilibrium tolerances used; ``reference`` its stress etc.
-    """
-
-    amplitudes: np.ndarray
-    strain: np.ndarray
-    dq_load: np.ndarray
-    dev_load: np.ndarray
-    dq_unload: np.ndarray
-    dev_unload: np.ndarray
-    predicted: tuple
-    isotropic: tuple
-    contacts_changed: np.ndarray
-    sliding: np.ndarray
-    criteria: dict
-    reference: dict
-    info: dict = field(default_factory=dict)
-
-    def _err(self, x, k):
-        return np.asarray(x) / self.predicted[k] - 1.0
-
-    @property
-    def err_dq_load(self):
-        return self._err(self.dq_load, 0)
-
-    @property
-    def err_dev_load(self):
-        return self._err(self.dev_load, 1)
-
-    @property
-    def err_dq_unload(self):
-        return self._err(self.dq_unload, 0)
-
-    @property
-    def err_dev_unload(self):
-        return self._err(self.dev_unload, 1)
-
-    def to_dict(self) -> dict:
-        d = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
-        for name in ("err_dq_load", "err_dev_load", "err_dq_unload", "err_dev_unload"):
-            d[name] = np.asarray(getattr(self, name)).tolist()
-        return d
-
-
-def tangent_criteria(young: float, pressure: float, amplitude: float, precision: float = 1e-3) -> Criteria:
-    """Equilibrium tolerances for measuring slopes to ``precision`` at strain ``amplitude``.
-
-    A slope from two equilibria with stress errors ≤ tol·P is off by ≤ 2 tol P/(E δ); so
-    tol = precision · E δ / (2 P) on the controlled stresses and on the force and torque
-    residuals (a residual r ⟨F_N⟩ per grain displaces the grains by about r ⟨F_N⟩/K_N and
-    the stress by about r P: measured in docs/triaxial.md), and tol² on E_kin/E_el (an
-    energy, quadratic in the residual displacements).
-    """
-    tol = precision * young * amplitude / (2.0 * pressure)
-    return Criteria(force=tol, torque=tol, pressure=tol, kinetic=tol * tol)
-
-
-def tangent_check(packing: Packing, amplitudes=(1e-6, 1e-5, 1e-4), *, precision: float = 1e-3,
-                  inertia: float = 1e-4, zeta: float = 0.98, sliding: str = "elastic",
-                  settings: Settings | None = None, progress=True) -> TangentCheck:
-    """Triaxial response of an equilibrated ``packing`` to small axial strain increments.
-
-    The lateral stresses are held at their values in the packing, the cell stays rectangular.
-    The state is first relaxed tightly at fixed ε_a (the reference); for each amplitude δ the
-    axial strain is ramped from the reference to δ at inertia number ``inertia`` (damped MD,
-    lateral stress control), the state is relaxed (FIRE, ε_a fixed), then ramped back to
-    ε_a = 0 and relaxed again.  Tolerances: :func:`tangent_criteria` with the smallest
-    amplitude and the static prediction (measurement error ≤ ``precision`` of the slope).
-    The prediction is triaxial_response(C) of the relaxed reference state (``sliding`` as
-    in elastic_tensor).
-    """
-    amps = sorted({_positive("amplitude", a) for a in np.atleast_1d(amplitudes)})
-    if not amps:
-        raise InputError("amplitudes: give at least one positive amplitude")
-    if amps[-1] >= 0.1:
-        raise InputError(f"amplitudes must be small strains (< 0.1), got {amps[-1]:g}")
-    precision = _positive("precision", precision)
-    inertia = _positive("inertia", inertia)
-    _rectangular(packing, "the tangent check")
-    s = Settings() if settings is None else settings
-    law = packing.material.law
-    t_cpu = _time.process_time()
-    eng = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()))
-    fr = is_frictionless(law)
-    c0 = eng.check(fr)
-    lateral = np.diag(c0.stress).copy()
-    if not np.all(lateral[list(LATERAL)] > 0):
-        raise InputError("the packing carries no lateral compressive stress: is it an equilibrated, compressed state?")
-    p_ref = float(np.mean(lateral[list(LATERAL)]))
-    # tolerances from the prediction for the packing as given (the reference differs by ≪ 1 %)
-    r_in = elastic_tensor(packing, sliding=sliding)
-    dq_in, _ = triaxial_response(r_in.voigt, AXIAL)
-    crit = tangent_criteria(dq_in, p_ref, amps[0], precision)
-    run = Run(eng, s, progress=progress, final_frictionless=fr)
-    _add_fields(run)
-    ti = eng.inertial_time(p_ref)
-    targets = (lateral[0], lateral[1], 0.0)
-    h_ref = None
-
-    def row(kind):
-        return lambda c: _row(run.engine, c, kind, p_ref, h_ref, None, fr)
-
-    def relax(name):
-        c, ok = _relax(run, name, p_ref, targets, LATERAL, (0.0, 0.0, 0.0), crit, zeta=zeta,
-                       tau=_tau(s, law) * ti, rate_cap=s.inertia / ti, max_times=s.max_inertial_times, ti=ti,
-                       row=row(HOLD))
-        if not ok:
-            _fail(run, f"the tangent-check relaxation {name!r} (criteria {asdict(crit)})", c)
-        return c
-
-    c_ref = relax("reference")
-    h_ref = np.diag(run.engine.H).copy()
-    ref_state = run.engine.state_dict()
-    ref_pack = _state_packing(run.engine, {})
-    r = elastic_tensor(ref_pack, sliding=sliding)
-    pred = triaxial_response(r.voigt, AXIAL)
-    iso = (r.young_modulus, 1.0 - 2.0 * r.poisson_ratio)
-    nc_ref = _contact_set(run.engine)
-
-    def q_of(c):
-        d = np.diag(c.stress)
-        return d[AXIAL] - 0.5 * (d[0] + d[1])
-
-    q_ref = q_of(c_ref)
-    res = {k: [] for k in ("strain", "dq_load", "dev_load", "dq_unload", "dev_unload", "changed", "sliding")}
-    for delta in amps:
-        run.engine = Engine.from_state_dict(ref_state)
-        _ramp(run, f"ramp +{delta:g}", p_ref, targets, 1.0 - delta, h_ref, inertia, ti, zeta, row(LOADING))
-        c_up = relax(f"relax +{delta:g}")
-        e_up = 1.0 - run.engine.H[AXIAL, AXIAL] / h_ref[AXIAL]
-        v_up = 1.0 - run.engine.volume / float(np.prod(h_ref))
-        res["changed"].append(len(_contact_set(run.engine) ^ nc_ref))
-        res["sliding"].append(_n_sliding(run.engine))
-        _ramp(run, f"ramp back {delta:g}", p_ref, targets, 1.0, h_ref, inertia, ti, zeta, row(LOADING))
-        c_back = relax(f"relax back {delta:g}")
-        e_back = 1.0 - run.engine.H[AXIAL, AXIAL] / h_ref[AXIAL]
-        v_back = 1.0 - run.engine.volume / float(np.prod(h_ref))
-        res["strain"].append(e_up)
-        res["dq_load"].append((q_of(c_up) - q_ref) / e_up)
-        res["dev_load"].append(v_up / e_up)
-        res["dq_unload"].append((q_of(c_up) - q_of(c_back)) / (e_up - e_back))
-        res["dev_unload"].append((v_up - v_back) / (e_up - e_back))
-    ref = {"stress": np.asarray(c_ref.stress).tolist(), "lateral_targets": [float(targets[0]), float(targets[1])],
-           "phi": c_ref.phi, "z": c_ref.z, "zstar": c_ref.zstar, "n_sliding_static": int(r.n_sliding),
-           "n_contacts": c_ref.n_contacts, "force_residual": c_ref.force_residual}
-    info = {"precision": precision, "inertia": inertia, "zeta": zeta, "sliding": sliding, "n": packing.n,
-            "steps": work_steps(run.log), "cpu_seconds": _time.process_time() - t_cpu,
-            "prestress_ratio": r.prestress_ratio, "log": run.log_arrays()}
-    return TangentCheck(np.asarray(amps), np.asarray(res["strain"]), np.asarray(res["dq_load"]),
-                        np.asarray(res["dev_load"]), np.asarray(res["dq_unload"]), np.asarray(res["dev_unload"]),
-                        (float(pred[0]), float(pred[1])), (float(iso[0]), float(iso[1])),
-                        np.asarray(res["changed"]), np.asarray(res["sliding"]), asdict(crit), ref, info)
-
-
-def _ramp(run: Run, name: str, pressure: float, targets, ratio: float, h_ref, inertia: float, ti: float,
-          zeta: float, row) -> None:
-    """Damped MD bringing H33 to ``ratio`` × h_ref[2] at a constant rate of inertia number
-    ``inertia`` (at least 20 steps), lateral stresses controlled at ``targets``."""
-    s = run.settings
-    run.begin(name)
-    eng = run.engine
-    eng.set_damping(zeta)
-    eng.set_dt(_dt(eng, s, pressure))
-    eng.set_fire(False)
-    start = eng.H[AXIAL, AXIAL]
-    goal = ratio * h_ref[AXIAL]
-    lnr = math.log(goal / start)
-    n = max(20, math.ceil(abs(lnr) / (inertia / ti * eng.dt)))
-    rate = math.expm1(lnr / n) / eng.dt  # (1 + L dt)^n = goal / start
-    eng.set_axis_control(targets, (True, True, False), (0.0, 0.0, rate), _tau(s, eng.law) * ti, s.inertia / ti)
-    left = [n]
-
-    def advance(e):
-        m = min(s.check_every, left[0])
-        e.run(m)
-        left[0] -= m
-        return m
-
-    _loop(run, name, pressure, lambda c, d: left[0] == 0, advance, 10**15, 0, row)
-
-
-def _contact_set(eng: Engine) -> set:
-    mask = eng.contact_mask()
-    i, j, k = eng.order[eng.pi[:eng.npair][mask]], eng.order[eng.pj[:eng.npair][mask]], eng.pk[:eng.npair][mask]
-    return {(min(a, b), max(a, b), *(tuple(kk) if a < b else tuple(-kk))) for a, b, kk in zip(i, j, k)}
-
-
-def _n_sliding(eng: Engine) -> int:
-    cf = eng.contact_forces()
-    ft = np.linalg.norm(cf.tangential_force, axis=1)
-    return int(np.sum(ft >= eng.law.mu * cf.normal_force * (1.0 - 1e-9))) if eng.law.mu > 0 else 0
