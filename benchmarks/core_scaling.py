@@ -5,11 +5,13 @@ packing (benchmarks/make_packings.py) and runs, timing each stage with perf_coun
 recording its peak resident memory (VmHWM, reset before each stage through
 /proc/self/clear_refs, so native allocations by CHOLMOD/SuperLU/OpenBLAS are counted):
 
-    contacts       quasistatic.find_contacts(packing)
-    assembly       quasistatic.assembly.assemble(packing, contacts)
-    reduction      quasistatic.reduction.reduce_dofs(...)
-    factorization  quasistatic.reduction.reduced_solver(..., method, ordering), split into
-                   "qtkq" (Qᵀ K Q, symmetry test) and "factor" (quasistatic.linalg.factorize)
+    contacts       quasistatic.static_system(packing): the contacts, then the rattlers and the
+                   backbone contacts (the rattlers were part of "reduction" before)
+    assembly       StaticSystem.stiffness (quasistatic.assembly.assemble, backbone contacts)
+    reduction      StaticSystem.reduction (quasistatic.reduction.reduce_dofs)
+    factorization  StaticSystem.solver(method, ordering), split into "qtkq"
+                   (StaticSystem.reduced_matrix = Qᵀ K Q, the symmetry test) and "factor"
+                   (quasistatic.linalg.factorize, or the iterative set-up)
     solve          ReducedSolver.solve(system.xi, system.xi_scale): the 6 strain right-hand sides
 
 Each (N, configuration) runs ``--repeats`` times (fresh process each); the minimum time of
@@ -90,11 +92,9 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
     import numpy as np
 
     import quasistatic.reduction as red_mod
-    from quasistatic.assembly import assemble
-    from quasistatic.contacts import find_contacts
     from quasistatic.elasticity import isotropic_projection
     from quasistatic.io import load
-    from quasistatic.reduction import is_symmetric, reduce_dofs, reduced_solver
+    from quasistatic.static import static_system
 
     t0 = time.perf_counter()
     packing = load(path)
@@ -119,20 +119,19 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
         captured["matrix"] = a
         return f
 
-    red_mod.factorize = timed_factorize  # measure factorize() inside reduced_solver, unchanged
+    red_mod.factorize = timed_factorize  # measure factorize() inside StaticSystem.solver, unchanged
     red_mod.iterative = timed_iterative  # and the iterative setup (method cg, or auto above its threshold)
     with Stage(stages, "contacts"):
-        contacts = find_contacts(packing)
+        st = static_system(packing)
+        contacts = st.contacts
     with Stage(stages, "assembly"):
-        system = assemble(packing, contacts)
+        system = st.stiffness
     with Stage(stages, "reduction"):
-        reduction = reduce_dofs(packing, contacts, system, frictionless=False)
-    if method == "none":  # stages up to the matrix to factorize (Qᵀ K Q and its symmetric part), as reduced_solver
+        reduction = st.reduction
+    if method == "none":  # stages up to the matrix to factorize: Qᵀ K Q and its symmetric part
         with Stage(stages, "factorization"):
-            q = reduction.Q
-            kr = (q.T @ system.K @ q).tocsr()
-            symmetric = is_symmetric(kr)
-            ks = kr if symmetric else 0.5 * (kr + kr.T)
+            ks = st.symmetric_part
+            symmetric = st.is_symmetric
         red_mod.factorize = real_factorize
         stages["factorization"].update(factor_seconds=0.0, qtkq_seconds=stages["factorization"]["seconds"])
         return {"n": n, "method": method, "ordering": ordering, "load_seconds": load_s, "stages": stages,
@@ -142,8 +141,8 @@ def worker(n: int, method: str, ordering: str, path: str) -> dict:
                 "total_seconds": sum(stages[s]["seconds"] for s in stages),
                 "peak_rss_bytes": max(stages[s]["peak_rss_bytes"] for s in stages), "nnz_factor": 0,
                 "ordering_used": "none (not factorized)"}
-    with Stage(stages, "factorization"):
-        solver = reduced_solver(system, reduction, method=method, ordering=ordering, packing=packing)
+    with Stage(stages, "factorization"):  # Qᵀ K Q (StaticSystem.reduced_matrix), symmetry test, factorize
+        solver = st.solver(method=method, ordering=ordering)
     with Stage(stages, "solve"):
         x = solver.solve(system.xi, system.xi_scale)
     red_mod.factorize = real_factorize
@@ -187,18 +186,11 @@ def symbolic_worker(n: int, orderings: list[str], path: str) -> dict:
     import scipy.sparse as sp
     import sksparse.cholmod as ch
 
-    from quasistatic.assembly import assemble
-    from quasistatic.contacts import find_contacts
     from quasistatic.io import load
-    from quasistatic.reduction import reduce_dofs
+    from quasistatic.static import static_system
     from symbolic import factor_size
 
-    packing = load(path)
-    contacts = find_contacts(packing)
-    system = assemble(packing, contacts)
-    red = reduce_dofs(packing, contacts, system, frictionless=False)
-    kr = (red.Q.T @ system.K @ red.Q).tocsr()
-    ks = sp.csc_matrix(0.5 * (kr + kr.T))  # the matrix reduced_solver factorizes (symmetric part)
+    ks = sp.csc_matrix(static_system(load(path)).symmetric_part)  # the matrix the solver factorizes
     out = {"n": n, "n_reduced": int(ks.shape[0]), "nnz_reduced_matrix": int(ks.nnz), "orderings": {}}
     for o in orderings:
         t = time.perf_counter()

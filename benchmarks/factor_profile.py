@@ -1,10 +1,11 @@
 """Where the factorization stage spends its time: ordering, numeric factorization, nnz(L) copy.
 
-Runs the steps of quasistatic.reduction.reduced_solver / quasistatic.linalg._cholmod_factor one
-by one on a cached packing, timing each (wall and CPU, minimum of --repeats):
-Qᵀ K Q and its symmetry test, CHOLMOD analysis (ordering) for each ordering, the numeric
-supernodal factorization, ``f.L()`` (what linalg does to report nnz(L)), and the 6 solves
-before and after it.  Usage: python benchmarks/factor_profile.py --n 4000
+Runs the steps of StaticSystem.solver (quasistatic.reduction.reduced_solver /
+quasistatic.linalg._cholmod_factor) one by one on a cached packing, timing each (wall and
+CPU, minimum of --repeats): Qᵀ K Q and its symmetry test (StaticSystem.symmetric_part of a
+fresh static system per repeat: it keeps what it computed), CHOLMOD analysis (ordering) for
+each ordering, the numeric supernodal factorization, ``f.L()`` (what linalg does to report
+nnz(L)), and the 6 solves before and after it.  Usage: python benchmarks/factor_profile.py --n 4000
 Appends to benchmarks/results/core_factor_profile.json.
 """
 
@@ -53,22 +54,21 @@ def main():
     import sksparse.cholmod as ch
 
     import make_packings as mk
-    from quasistatic.assembly import assemble
-    from quasistatic.contacts import find_contacts
-    from quasistatic.reduction import is_symmetric, reduce_dofs
+    from quasistatic.static import static_system
 
     p = mk.load_or_make(args.n, tiled=args.tiled or None)
-    c = find_contacts(p)
-    s = assemble(p, c)
-    r = reduce_dofs(p, c, s, False)
+    st = static_system(p)
+    s, r = st.stiffness, st.reduction
     rec = {"n": args.n, "tiled": bool(args.tiled), "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
 
-    def qtkq():
-        q = r.Q
-        kr = (q.T @ s.K @ q).tocsr()
-        return kr if is_symmetric(kr) else 0.5 * (kr + kr.T)
+    def fresh():
+        """A static system of the same contacts with K and Q built, K_r not yet (built outside the timer)."""
+        x = static_system(p, contacts=st.contacts)
+        _ = x.reduction
+        return x
 
-    ks = sp.csc_matrix(step(rec, "qtkq_and_symmetry", qtkq, args.repeats))
+    systems = iter([fresh() for _ in range(args.repeats)])
+    ks = sp.csc_matrix(step(rec, "qtkq_and_symmetry", lambda: next(systems).symmetric_part, args.repeats))
     for o in ("amd", "metis", "nesdis", "default"):
         f = step(rec, f"analyze_{o}", lambda o=o: ch.analyze(ks, ordering_method=o, mode="supernodal"), args.repeats)
     f = ch.analyze(ks, ordering_method="default", mode="supernodal")

@@ -1,8 +1,8 @@
 """Solvers for the moduli: CHOLMOD orderings and the SuperLU fallback against preconditioned CG.
 
 For each packing the moduli are computed as quasistatic.elasticity.elastic_tensor does
-(quasistatic.reduction.reduced_solver, then ReducedSolver.solve on the six strain
-right-hand sides, refinement for the non-symmetric prestress part included) by
+(the packing's quasistatic.static_system: StaticSystem.solver, then ReducedSolver.solve on
+the six strain right-hand sides, refinement for the non-symmetric prestress part included) by
 
 * CHOLMOD with the orderings nesdis (the toolkit's "default"), metis, amd;
 * SciPy SuperLU (the fallback without scikit-sparse);
@@ -47,9 +47,7 @@ import quasistatic as q  # noqa: E402
 from quasistatic import linalg  # noqa: E402
 from quasistatic import reduction as R  # noqa: E402
 from quasistatic.io import atomic_path  # noqa: E402
-from quasistatic.assembly import assemble  # noqa: E402
 from quasistatic.elasticity import isotropic_projection  # noqa: E402
-from quasistatic.laws import is_frictionless  # noqa: E402
 from quasistatic.linalg import backend_versions, pcg  # noqa: E402
 
 from _common import cpu_model, reset_peak, status_bytes  # noqa: E402
@@ -95,16 +93,24 @@ def moduli(system, x) -> tuple[np.ndarray, float, float]:
 
 
 # -- one packing -----------------------------------------------------------------------
-def prepare(packing):
-    contacts = q.find_contacts(packing)
-    system = assemble(packing, contacts)
-    red = R.reduce_dofs(packing, contacts, system, is_frictionless(packing.material.law))
-    return contacts, system, red
+def prepare(packing, contacts=None):
+    """The packing's static system with its stiffness system and reduction built (not K_r)."""
+    st = q.static_system(packing, contacts=contacts)
+    _ = st.reduction  # built now, with the stiffness system it needs
+    return st
 
 
-def run_direct(packing, system, red, method, ordering):
-    with Meter() as m1:
-        solver = R.reduced_solver(system, red, method=method, ordering=ordering, packing=packing)
+def fresh(st):
+    """A new static system of the same packing and contacts, K and Q built: a StaticSystem
+    keeps K_r and its solvers, so each timed setup starts from one that has neither."""
+    return prepare(st.packing, st.contacts)
+
+
+def run_direct(st, method, ordering):
+    st = fresh(st)
+    system = st.stiffness
+    with Meter() as m1:  # the setup: Qᵀ K Q (StaticSystem.reduced_matrix) and the factorization
+        solver = st.solver(method=method, ordering=ordering)
     with Meter(m1.base) as m2:
         x = solver.solve(system.xi, system.xi_scale)
     c, b, g = moduli(system, x)
@@ -113,10 +119,12 @@ def run_direct(packing, system, red, method, ordering):
             "refinement": int(solver.iterations), "C": c, "B": b, "G": g, "loadavg": os.getloadavg()[0]}
 
 
-def run_iterative(packing, system, red, method, tolerances):
+def run_iterative(st, method, tolerances):
     rows = []
-    with Meter() as m1:
-        solver = R.reduced_solver(system, red, method=method, tolerance=tolerances[0], packing=packing)
+    st = fresh(st)
+    system, red = st.stiffness, st.reduction
+    with Meter() as m1:  # the setup: Qᵀ K Q (StaticSystem.reduced_matrix) and the preconditioner
+        solver = st.solver(method=method, tolerance=tolerances[0])
     f = solver.factor
     for k, tol in enumerate(tolerances):
         f.tolerance = tol
@@ -137,10 +145,10 @@ def run_iterative(packing, system, red, method, tolerances):
     return rows
 
 
-def run_ilu(packing, system, red, tol=1e-6, max_iterations=500):
+def run_ilu(st, tol=1e-6, max_iterations=500):
     """CG preconditioned by SciPy's incomplete LU of the symmetric part (not SPD: may fail)."""
-    kr = (red.Q.T @ system.K @ red.Q).tocsr()
-    ks = (0.5 * (kr + kr.T)).tocsc()
+    system, red = st.stiffness, st.reduction
+    ks = st.symmetric_part.tocsc()  # not timed: the setup here is the ILU alone
     b = red.Q.T @ system.xi
     with Meter() as m1:
         try:
@@ -178,8 +186,9 @@ def _min_of(runs: list[list[dict]]) -> list[dict]:
 
 def run_packing(packing, label, args):
     t0 = time.process_time()
-    contacts, system, red = prepare(packing)
+    st = prepare(packing)  # contacts, rattlers, K (backbone contacts), reduction
     prep = time.process_time() - t0
+    contacts, system, red = st.contacts, st.stiffness, st.reduction
     n = packing.n
     rows = []
     reps = args.repeats if n <= args.repeat_max else 1
@@ -187,20 +196,20 @@ def run_packing(packing, label, args):
         for o in ORDERINGS:
             if o == "amd" and n > args.amd_max:
                 continue
-            rows += _min_of([[run_direct(packing, system, red, "cholmod", o)] for _ in range(reps)])
+            rows += _min_of([[run_direct(st, "cholmod", o)] for _ in range(reps)])
             print(f"  {label}: cholmod/{o} {rows[-1]['repeats_cpu_s']} CPU s", flush=True)
         if n <= args.splu_max:
-            rows += _min_of([[run_direct(packing, system, red, "splu", "default")] for _ in range(reps)])
+            rows += _min_of([[run_direct(st, "splu", "default")] for _ in range(reps)])
             print(f"  {label}: splu {rows[-1]['repeats_cpu_s']} CPU s", flush=True)
     for method in ("cg-amg", "cg-jacobi"):
         if method == "cg-jacobi" and n > args.jacobi_max:
             continue
-        rows += _min_of([run_iterative(packing, system, red, method, TOLERANCES) for _ in range(reps)])
+        rows += _min_of([run_iterative(st, method, TOLERANCES) for _ in range(reps)])
         done = [r for r in rows if r["solver"] == method and "error" not in r]
         print(f"  {label}: {method} " + ", ".join(f"{r['tolerance']:g}: {r['setup_s'] + r['solve_s']:.2f} s "
                                                f"({max(r['iterations'])} it)" for r in done), flush=True)
     if n <= args.ilu_max:
-        rows.append(run_ilu(packing, system, red))
+        rows.append(run_ilu(st))
     ref = next((r for r in rows if r["solver"] == "cholmod/nesdis"), None)
     ref_kind = "cholmod/nesdis"
     if ref is None:
