@@ -1,6 +1,7 @@
 """MD compaction: spheres in a periodic cell under stress control (docs/md.md).
 
-Importing this package imports numba (the kernels live in ``_kernels``).
+Importing this package imports numba (the kernels: ``neighbours``, ``forces``, ``integrate``,
+``random_fill``, over the arrays of ``layout``).
 
 Public API: :func:`prepare_state` (recipes A–D), :func:`compress_isotropic`,
 :class:`Engine` (the low-level state), :func:`random_gas`, :class:`Settings`,
@@ -19,8 +20,9 @@ from .dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, w
 from .engine import Check, Engine  # noqa: E402
 from .protocol import (  # noqa: E402
     Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas)
-from .triaxial import (  # noqa: E402
-    TangentCheck, TriaxialResult, path_moduli, tangent_check, triaxial_compression, triaxial_summary)
+from .statistics import triaxial_summary  # noqa: E402
+from .tangent import TangentCheck, path_moduli, tangent_check  # noqa: E402
+from .triaxial import TriaxialResult, triaxial_compression  # noqa: E402
 
 __all__ = ["Check", "Criteria", "Engine", "Progress", "Settings", "StressDilatancy", "TangentCheck",
            "TriaxialResult", "compact", "compare_triaxial", "compress_isotropic", "dilatancy_curve", "equilibrate",
