@@ -48,24 +48,31 @@ def _assembly_path(cache: Path, n: int, seed: int) -> Path:
     return cache / f"assembly_n{n}_seed{seed}.ckpt"
 
 
+#: The quantities of a sample, under the names of ``quasistatic moduli --json``.
+QUANTITIES = ("pressure", "packing_fraction", "coordination_backbone", "coordination", "rattler_fraction",
+              "bulk_modulus", "shear_modulus", "wave_speed_p", "wave_speed_s", "density")
+
+
 def _row(state, seed, n, pressure_target, packing, res, cpu) -> dict:
     return {
-        "state": state, "seed": int(seed), "n": int(n), "pressure_target": float(pressure_target),
-        "pressure": float(res.pressure), "phi": float(res.packing_fraction), "zstar": float(res.coordination_backbone),
-        "z": float(res.coordination), "x0": float(res.rattler_fraction), "bulk": float(res.bulk_modulus),
-        "shear": float(res.shear_modulus), "vp": float(res.wave_speed_p), "vs": float(res.wave_speed_s),
-        "density": float(res.density), "young_grain": float(packing.material.law.E),
+        "state": state, "seed": int(seed), "n_particles": int(n), "pressure_target": float(pressure_target),
+        **{q: float(getattr(res, q)) for q in QUANTITIES}, "young_grain": float(packing.material.law.E),
         "poisson_grain": float(packing.material.law.nu), "md_cpu_s": float(cpu),
     }
 
 
+def _rows(rows_path: Path) -> list[dict]:
+    """The samples of a cache's rows.jsonl under today's names (those of older caches renamed:
+    quasistatic.vocabulary; ``n``, the number of grains, is ``n_particles``)."""
+    from quasistatic.vocabulary import current_names
+
+    rows = [current_names(json.loads(line)) for line in rows_path.read_text().splitlines() if line.strip()]
+    return [{("n_particles" if k == "n" else k): v for k, v in r.items()} for r in rows]
+
+
 def _done(rows_path: Path) -> set:
-    out = set()
-    if rows_path.exists():
-        for line in rows_path.read_text().splitlines():
-            r = json.loads(line)
-            out.add((r["state"], r["seed"], r["n"], r["pressure_target"]))
-    return out
+    return {(r["state"], r["seed"], r["n_particles"], r["pressure_target"])
+            for r in (_rows(rows_path) if rows_path.exists() else [])}
 
 
 def _claim(lock: Path) -> Path | None:
@@ -147,8 +154,9 @@ def run(args) -> int:
                     with open(rows_path, "a") as f:
                         f.write(json.dumps(row) + "\n")
                     done.add((state, seed, args.n, p))
-                    print(f"{state} seed {seed} P {p:.0e}: phi={row['phi']:.4f} z*={row['zstar']:.3f} "
-                          f"x0={row['x0']:.3f} B={row['bulk']:.3e} G={row['shear']:.3e} "
+                    print(f"{state} seed {seed} P {p:.0e}: Phi={row['packing_fraction']:.4f} "
+                          f"z*={row['coordination_backbone']:.3f} x0={row['rattler_fraction']:.3f} "
+                          f"B={row['bulk_modulus']:.3e} G={row['shear_modulus']:.3e} "
                           f"wall {time.time() - t0:.0f} s", flush=True)
             except Exception as exc:  # keep going with the other samples, record the failure
                 print(f"{state} seed {seed}: FAILED {type(exc).__name__}: {exc}", flush=True)
@@ -182,19 +190,20 @@ def assemble(args) -> int:
     rows_path = Path(args.cache) / key / "rows.jsonl"
     if not rows_path.exists():
         raise SystemExit(f"{rows_path}: no samples made with MD source {key} (pass --cache-key)")
-    rows = [json.loads(line) for line in rows_path.read_text().splitlines()]
-    rows = [r for r in rows if r["n"] == args.n]
+    rows = [r for r in _rows(rows_path) if r["n_particles"] == args.n]
     if args.seeds:
         rows = [r for r in rows if r["seed"] in {int(x) for x in args.seeds.split(",")}]
     rows.sort(key=lambda r: (r["pressure_target"], r["state"], r["seed"]))
-    keep = ("state", "seed", "n", "pressure", "phi", "zstar", "x0", "bulk", "shear", "vp", "vs", "density")
+    columns = {"state": "recipe A/B/C/D", "seed": "prepare_state seed", "n_particles": "number of grains",
+               "pressure": "measured pressure, Pa", "packing_fraction": "packing fraction Phi",
+               "coordination_backbone": "backbone coordination z*", "rattler_fraction": "rattler fraction x0",
+               "bulk_modulus": "bulk modulus B, Pa", "shear_modulus": "shear modulus G, Pa",
+               "wave_speed_p": "P-wave speed, m/s", "wave_speed_s": "S-wave speed, m/s",
+               "density": "packing density, kg/m^3"}
     table = {
         "description": "Reference samples of the isotropic states A-D (docs/science.md section 3) for "
                        "quasistatic.classify; SI units (Pa, m/s, kg/m^3).",
-        "columns": {"state": "recipe A/B/C/D", "seed": "prepare_state seed", "n": "number of grains",
-                    "pressure": "measured pressure, Pa", "phi": "solid fraction", "zstar": "backbone coordination z*",
-                    "x0": "rattler fraction", "bulk": "bulk modulus B, Pa", "shear": "shear modulus G, Pa",
-                    "vp": "P-wave speed, m/s", "vs": "S-wave speed, m/s", "density": "packing density, kg/m^3"},
+        "columns": columns,
         "material": {"young": rows[0]["young_grain"], "poisson": rows[0]["poisson_grain"], "solid_density": 2500.0},
         "provenance": {
             "script": "benchmarks/make_classify_reference.py",
@@ -212,7 +221,7 @@ def assemble(args) -> int:
             # CPU of the MD at 10 kPa; a resumed run counts its last process only, hence a lower bound
             "md_cpu_s_lower_bound": round(sum(r["md_cpu_s"] for r in rows if r["pressure_target"] == 1e4), 1),
         },
-        "samples": [{k: (round(r[k], 8) if isinstance(r[k], float) else r[k]) for k in keep} for r in rows],
+        "samples": [{k: (round(r[k], 8) if isinstance(r[k], float) else r[k]) for k in columns} for r in rows],
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -231,28 +240,30 @@ def validate(args) -> int:
     print(repr(t))
     sm = SpeedModel.fit(t)
     print(repr(sm))
-    dz, dphi = t["zstar"].max() - t["zstar"].min(), t["phi"].max() - t["phi"].min()
+    zs, phi = t["coordination_backbone"], t["packing_fraction"]
+    dz, dphi = zs.max() - zs.min(), phi.max() - phi.min()
     print(f"residual correlation {sm.cov[0, 1] / (sm.rmse[0] * sm.rmse[1]):.2f}; over the table's ranges "
-          f"(z* {dz:.2f}, phi {dphi:.3f}) z* moves ln g by {sm.coef[1, 0] * dz:+.2f}, phi by {sm.coef[2, 0] * dphi:+.3f}")
+          f"(z* {dz:.2f}, Phi {dphi:.3f}) z* moves ln g by {sm.coef[1, 0] * dz:+.2f}, Phi by {sm.coef[2, 0] * dphi:+.3f}")
     for lv in t.pressure_levels:
         m = t.level_mask(lv)
         for s in STATES:
             k = m & (t["state"] == s)
-            print(f"P {lv:8.3g} Pa  {s}: n={int(k.sum())}  phi={t['phi'][k].mean():.4f}+-{t['phi'][k].std(ddof=1):.4f}  "
-                  f"z*={t['zstar'][k].mean():.3f}+-{t['zstar'][k].std(ddof=1):.3f}  x0={t['x0'][k].mean():.3f}  "
-                  f"B={t['bulk'][k].mean():.3e}  G={t['shear'][k].mean():.3e}  V_P={t['vp'][k].mean():.1f}  "
-                  f"V_S={t['vs'][k].mean():.1f}")
+            print(f"P {lv:8.3g} Pa  {s}: n={int(k.sum())}  Phi={phi[k].mean():.4f}+-{phi[k].std(ddof=1):.4f}  "
+                  f"z*={zs[k].mean():.3f}+-{zs[k].std(ddof=1):.3f}  x0={t['rattler_fraction'][k].mean():.3f}  "
+                  f"B={t['bulk_modulus'][k].mean():.3e}  G={t['shear_modulus'][k].mean():.3e}  "
+                  f"V_P={t['wave_speed_p'][k].mean():.1f}  V_S={t['wave_speed_s'][k].mean():.1f}")
     cv = leave_one_seed_out(t)
     print(repr(cv))
     import numpy as np
 
-    err = np.array([r["zstar_inferred"] - r["zstar"] for r in cv.rows])
+    err = np.array([r["coordination_backbone_inferred"] - r["coordination_backbone"] for r in cv.rows])
     print(f"max |z*(speeds) - z*| = {np.abs(err).max():.3f}; per state (mean +- sd): " + ", ".join(
         f"{s} {err[[r['state'] == s for r in cv.rows]].mean():+.3f} +- {err[[r['state'] == s for r in cv.rows]].std(ddof=1):.3f}"
         for s in STATES))
     for r in cv.rows:
         print(f"  {r['state']} seed {r['seed']} P {r['pressure']:.3g}: phi-z -> {r['label_phi_z']}, speeds -> "
-              f"{r['label_speeds']}, z* {r['zstar']:.3f}, from speeds {r['zstar_inferred']:.3f} +- {r['zstar_sigma']:.3f}")
+              f"{r['label_speeds']}, z* {r['coordination_backbone']:.3f}, from speeds "
+              f"{r['coordination_backbone_inferred']:.3f} +- {r['coordination_backbone_sigma']:.3f}")
     return 0
 
 
@@ -266,9 +277,11 @@ def check(args) -> int:
     from quasistatic.classify import ReferenceTable, classify
 
     t = ReferenceTable.load(args.table)
-    rows = [json.loads(line) for line in (Path(args.cache) / args.cache_key / "rows.jsonl").read_text().splitlines()]
+    rows = _rows(Path(args.cache) / args.cache_key / "rows.jsonl")
+
     def in_table(r) -> bool:  # the table's own sample (same state, seed, Φ and P)
-        m = (t["state"] == r["state"]) & (t["seed"] == r["seed"]) & (np.abs(t["phi"] - r["phi"]) < 1e-7)
+        m = (t["state"] == r["state"]) & (t["seed"] == r["seed"]) & \
+            (np.abs(t["packing_fraction"] - r["packing_fraction"]) < 1e-7)
         return bool(np.any(m & (np.abs(t["pressure"] / r["pressure"] - 1) < 1e-6)))
 
     rows = [r for r in rows if not in_table(r)]
@@ -280,18 +293,20 @@ def check(args) -> int:
     print(f"{len(rows)} samples of {args.cache_key} against {t!r}")
     err, ok_pz, ok_sp, outl = [], 0, 0, 0
     for r in sorted(rows, key=lambda r: (r["pressure_target"], r["seed"], r["state"])):
-        m = {k: r[k] for k in ("phi", "pressure", "zstar", "vp", "vs", "density")}
+        m = {k: r[k] for k in ("packing_fraction", "pressure", "coordination_backbone", "wave_speed_p", "wave_speed_s",
+                               "density")}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             c = classify(m, table=t, route="both")
         a = c.alternative
-        err.append(a.zstar_inferred - r["zstar"])
+        err.append(a.coordination_backbone_inferred - r["coordination_backbone"])
         ok_pz += c.label == r["state"]
         ok_sp += a.label == r["state"]
         outl += c.outlier
-        print(f"  {r['state']} seed {r['seed']} P {r['pressure']:.3g}: phi={r['phi']:.4f} z*={r['zstar']:.3f} | phi-z -> "
-              f"{c.label} (d={c.distances[c.label]:.2f}, p={c.p_value:.2g}) | speeds -> {a.label} (p={a.p_value:.2g}), "
-              f"z*={a.zstar_inferred:.3f}+-{a.zstar_sigma:.3f} | flags {list(c.flags)}")
+        print(f"  {r['state']} seed {r['seed']} P {r['pressure']:.3g}: Phi={r['packing_fraction']:.4f} "
+              f"z*={r['coordination_backbone']:.3f} | phi-z -> {c.label} (d={c.distances[c.label]:.2f}, "
+              f"p={c.p_value:.2g}) | speeds -> {a.label} (p={a.p_value:.2g}), "
+              f"z*={a.coordination_backbone_inferred:.3f}+-{a.coordination_backbone_sigma:.3f} | flags {list(c.flags)}")
     err = np.array(err)
     print(f"labels correct: phi-z {ok_pz}/{len(rows)}, speeds {ok_sp}/{len(rows)}; outliers (phi-z) {outl}; "
           f"z* from speeds: rms error {np.sqrt(np.mean(err**2)):.3f}, max {np.abs(err).max():.3f}")

@@ -350,7 +350,7 @@ def load_or_make_md(state: str, n: int, pressure: float = MD_PRESSURE, seed: int
     p = replace(p, metadata={**p.metadata, "source": "benchmarks/make_packings.py", "recipe": ["md", state, pressure],
                              "cpu_seconds": time.process_time() - t0, "load_average": os.getloadavg()})
     save(path, p)
-    log(f"  {state}: phi = {p.metadata['phi']:.4f}, z* = {p.metadata['zstar']:.3f}, "
+    log(f"  {state}: Phi = {p.metadata['packing_fraction']:.4f}, z* = {p.metadata['coordination_backbone']:.3f}, "
         f"rattlers {p.metadata['rattler_fraction']:.3f}, {time.process_time() - t0:.0f} CPU s")
     return p
 
@@ -373,7 +373,7 @@ def load_or_make_path(state: str, n: int, seed: int = 1, cache=DEFAULT_CACHE, lo
         states = [start] + compress_isotropic(start, PATH_PRESSURES[1:], progress=False)
         save(path, states[-1], series=states, labels=[f"{p:.6g}" for p in PATH_PRESSURES])
         log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = "
-            + ", ".join(f"{p.metadata['zstar']:.3f}" for p in states))
+            + ", ".join(f"{p.metadata['coordination_backbone']:.3f}" for p in states))
     return load_series(path)
 
 
@@ -395,7 +395,7 @@ def load_or_make_dense_path(n: int, seed: int = 1, cache=DEFAULT_CACHE, log=prin
         log(f"  compress_isotropic of the dense N={n} packing through {len(DENSE_PATH_PRESSURES)} pressures ...")
         states = compress_isotropic(start, DENSE_PATH_PRESSURES, progress=False)
         save(path, states[-1], series=states, labels=[f"{p:.6g}" for p in DENSE_PATH_PRESSURES])
-        log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = " + ", ".join(f"{p.metadata['zstar']:.3f}" for p in states))
+        log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = " + ", ".join(f"{p.metadata['coordination_backbone']:.3f}" for p in states))
     return load_series(path)
 
 

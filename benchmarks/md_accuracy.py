@@ -102,9 +102,9 @@ def measure(packing, target: float) -> dict:
     t = time.process_time()
     el = elastic_tensor(packing)
     rep = equilibrium_report(packing)
-    return {"phi": float(packing.packing_fraction), "zstar": float(el.coordination_backbone),
-            "z": float(el.coordination), "rattler_fraction": float(el.rattler_fraction),
-            "bulk": float(el.bulk_modulus), "shear": float(el.shear_modulus),
+    return {"packing_fraction": float(packing.packing_fraction),
+            **{q: float(getattr(el, q)) for q in ("coordination_backbone", "coordination", "rattler_fraction",
+                                                 "bulk_modulus", "shear_modulus")},
             "core_force_residual": rep.force_residual, "core_torque_residual": rep.torque_residual,
             "core_pressure_error": rep.pressure / target - 1.0, "cpu_moduli_s": time.process_time() - t}
 
@@ -117,8 +117,8 @@ def run_tol(state: str, seed: int, n: int, pressure: float, over: dict) -> dict:
     material = pack.material
     levels = [{"tol": LEVELS[0], "converged": True, "cpu_s": cpu, "steps": int(pack.metadata["steps"]),
                "md_residuals": pack.metadata["residuals"], **measure(pack, pressure)}]
-    print(f"  {state} seed {seed} tol {LEVELS[0]:.0e}: {levels[-1]['phi']:.5f} z*={levels[-1]['zstar']:.4f} "
-          f"cpu {cpu:.1f} s", flush=True)
+    print(f"  {state} seed {seed} tol {LEVELS[0]:.0e}: {levels[-1]['packing_fraction']:.5f} "
+          f"z*={levels[-1]['coordination_backbone']:.4f} cpu {cpu:.1f} s", flush=True)
     for tol in LEVELS[1:]:
         run.settings = replace(run.settings, criteria=criteria(tol), max_inertial_times=LEVEL_INERTIAL_TIMES)
         step0 = run.engine.step
@@ -135,8 +135,9 @@ def run_tol(state: str, seed: int, n: int, pressure: float, over: dict) -> dict:
                                 "pressure": c.pressure / pressure - 1.0, "kinetic": float(c.kinetic)},
                **measure(p, pressure)}
         levels.append(rec)
-        print(f"  {state} seed {seed} tol {tol:.0e}: {rec['phi']:.5f} z*={rec['zstar']:.4f} "
-              f"B={rec['bulk']:.5g} G={rec['shear']:.5g} cpu {cpu:.1f} s steps {rec['steps']} "
+        print(f"  {state} seed {seed} tol {tol:.0e}: {rec['packing_fraction']:.5f} "
+              f"z*={rec['coordination_backbone']:.4f} B={rec['bulk_modulus']:.5g} G={rec['shear_modulus']:.5g} "
+              f"cpu {cpu:.1f} s steps {rec['steps']} "
               f"core |F| {rec['core_force_residual']:.1e} {'' if converged else 'NOT CONVERGED'}", flush=True)
         if not converged:
             break
@@ -149,15 +150,18 @@ def run_set(state: str, seed: int, n: int, pressure: float, over: dict) -> dict:
     cpu = time.process_time() - t
     out = {"cpu_s": cpu, "steps": int(pack.metadata["steps"]), "md_residuals": pack.metadata["residuals"],
            "settings": pack.metadata["settings"], **measure(pack, pressure)}
-    print(f"  {state} seed {seed} {over}: phi {out['phi']:.5f} z*={out['zstar']:.4f} B={out['bulk']:.5g} "
-          f"G={out['shear']:.5g} cpu {cpu:.1f} s steps {out['steps']}", flush=True)
+    print(f"  {state} seed {seed} {over}: Phi {out['packing_fraction']:.5f} z*={out['coordination_backbone']:.4f} "
+          f"B={out['bulk_modulus']:.5g} G={out['shear_modulus']:.5g} cpu {cpu:.1f} s steps {out['steps']}", flush=True)
     return out
 
 
 def load(path: Path = OUT) -> list[dict]:
+    """The records, under today's names (those of older records renamed: quasistatic.vocabulary)."""
+    from quasistatic.vocabulary import current_names
+
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [current_names(json.loads(line)) for line in path.read_text().splitlines() if line.strip()]
 
 
 def cmd_run(args) -> int:
@@ -183,7 +187,8 @@ def cmd_run(args) -> int:
     return 0
 
 
-QUANTITIES = (("phi", "Φ", "abs"), ("zstar", "z*", "abs"), ("bulk", "B", "rel"), ("shear", "G", "rel"))
+QUANTITIES = (("packing_fraction", "Φ", "abs"), ("coordination_backbone", "z*", "abs"), ("bulk_modulus", "B", "rel"),
+              ("shear_modulus", "G", "rel"))
 
 
 def _err(x: dict, ref: dict, key: str, kind: str) -> float:
@@ -218,14 +223,14 @@ def tol_table(rec: dict) -> tuple[list[str], dict]:
         lines.append(
             f"| {x['tol']:.0e}{'' if x['converged'] else ' (not reached)'} | {x['steps']} | {x['cpu_s']:.1f} | "
             f"{cum:.1f} | {x['md_residuals']['force']:.1e} | {x['core_force_residual']:.1e} | "
-            f"{x['core_torque_residual']:.1e} | {x['phi']:.6f} | {e['phi']:+.1e} | {x['zstar']:.4f} | "
-            f"{e['zstar']:+.1e} | {x['bulk'] / 1e6:.4f} | {e['bulk']:+.1e} | {x['shear'] / 1e6:.4f} | "
-            f"{e['shear']:+.1e} |")
+            f"{x['core_torque_residual']:.1e} | {x['packing_fraction']:.6f} | {e['packing_fraction']:+.1e} | "
+            f"{x['coordination_backbone']:.4f} | {e['coordination_backbone']:+.1e} | {x['bulk_modulus'] / 1e6:.4f} | "
+            f"{e['bulk_modulus']:+.1e} | {x['shear_modulus'] / 1e6:.4f} | {e['shear_modulus']:+.1e} |")
     return lines, ref
 
 
 def _stats(runs: list[dict]) -> dict:
-    out = {k: float(np.mean([r[k] for r in runs])) for k in ("phi", "zstar", "bulk", "shear", "cpu_s", "steps")}
+    out = {k: float(np.mean([r[k] for r in runs])) for k in (*(q for q, _, _ in QUANTITIES), "cpu_s", "steps")}
     out["n"] = len(runs)
     return out
 
@@ -234,9 +239,10 @@ def set_tables(sets: list[dict]) -> list[str]:
     lines = ["| state | seed | setting | Φ | z* | x0 | B (MPa) | G (MPa) | steps | CPU s | core force res. |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(sets, key=lambda r: (r["state"], _setting_label(r["overrides"]), r["seed"])):
-        lines.append(f"| {r['state']} | {r['seed']} | {_setting_label(r['overrides'])} | {r['phi']:.4f} | "
-                     f"{r['zstar']:.3f} | {r['rattler_fraction']:.3f} | {r['bulk'] / 1e6:.3f} | "
-                     f"{r['shear'] / 1e6:.3f} | {r['steps']} | {r['cpu_s']:.1f} | {r['core_force_residual']:.1e} |")
+        lines.append(f"| {r['state']} | {r['seed']} | {_setting_label(r['overrides'])} | {r['packing_fraction']:.4f} | "
+                     f"{r['coordination_backbone']:.3f} | {r['rattler_fraction']:.3f} | "
+                     f"{r['bulk_modulus'] / 1e6:.3f} | {r['shear_modulus'] / 1e6:.3f} | {r['steps']} | "
+                     f"{r['cpu_s']:.1f} | {r['core_force_residual']:.1e} |")
     lines += ["", "Seed means of each setting and their change Δ against the mean of all m default runs "
               "(ΔB, ΔG relative).  Any change of a setting gives an unrelated trajectory, so the runs are "
               "independent samples and pairing by seed buys nothing.  σ: sample standard deviation between "
@@ -247,8 +253,9 @@ def set_tables(sets: list[dict]) -> list[str]:
         runs = [r for r in sets if r["state"] == state]
         sig = default_sigma(runs)
         if sig:
-            lines += [f"{state}: σ over {sig['n']} default seeds: Φ {sig['phi']:.4f}, z* {sig['zstar']:.3f}, "
-                      f"B {sig['bulk']:.1e} (relative), G {sig['shear']:.1e} (relative).", ""]
+            lines += [f"{state}: σ over {sig['n']} default seeds: Φ {sig['packing_fraction']:.4f}, "
+                      f"z* {sig['coordination_backbone']:.3f}, B {sig['bulk_modulus']:.1e} (relative), "
+                      f"G {sig['shear_modulus']:.1e} (relative).", ""]
         lines += ["| state | setting | seeds | Φ | ΔΦ | z* | Δz* | ΔB/B | ΔG/G | CPU s | CPU / default |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         labels = sorted({_setting_label(r["overrides"]) for r in runs}, key=lambda s: (s != "default", s))
@@ -266,12 +273,13 @@ def set_tables(sets: list[dict]) -> list[str]:
                 scale = np.sqrt(1.0 / len(grp) + 1.0 / len(base))
                 for k, _, kind in QUANTITIES:
                     d = (st[k] - dflt[k]) / dflt[k] if kind == "rel" else st[k] - dflt[k]
-                    f = "+.1e" if kind == "rel" else ("+.4f" if k == "phi" else "+.3f")
+                    f = "+.1e" if kind == "rel" else ("+.4f" if k == "packing_fraction" else "+.3f")
                     z = f" ({d / (sig[k] * scale):+.1f})" if sig and sig[k] > 0 else ""
                     cells.append(format(d, f) + z)
                 ratio = f"{st['cpu_s'] / dflt['cpu_s']:.2f}"
-            lines.append(f"| {state} | {lab} | {','.join(map(str, seeds))} | {st['phi']:.4f} | {cells[0]} | "
-                         f"{st['zstar']:.3f} | {cells[1]} | {cells[2]} | {cells[3]} | {st['cpu_s']:.1f} | {ratio} |")
+            lines.append(f"| {state} | {lab} | {','.join(map(str, seeds))} | {st['packing_fraction']:.4f} | "
+                         f"{cells[0]} | {st['coordination_backbone']:.3f} | {cells[1]} | {cells[2]} | {cells[3]} | "
+                         f"{st['cpu_s']:.1f} | {ratio} |")
         lines.append("")
     return lines
 
@@ -391,19 +399,21 @@ def summary_lines(tols: list[dict], sets: list[dict]) -> list[str]:
             if x["tol"] not in (1e-2, 1e-3, 1e-4):
                 continue
             e = {k: abs(_err(x, ref, k, kind)) for k, _, kind in QUANTITIES}
-            parts.append(f"at {x['tol']:.0e}: |ΔΦ| {e['phi']:.0e}, |Δz*| {e['zstar']:.0e}, |ΔB|/B {e['bulk']:.0e}, "
-                         f"|ΔG|/G {e['shear']:.0e} (pressure error {abs(x['core_pressure_error']):.0e}, core force "
-                         f"residual {x['core_force_residual']:.0e})")
+            parts.append(f"at {x['tol']:.0e}: |ΔΦ| {e['packing_fraction']:.0e}, |Δz*| "
+                         f"{e['coordination_backbone']:.0e}, |ΔB|/B {e['bulk_modulus']:.0e}, "
+                         f"|ΔG|/G {e['shear_modulus']:.0e} (pressure error {abs(x['core_pressure_error']):.0e}, "
+                         f"core force residual {x['core_force_residual']:.0e})")
         for x in rec["levels"]:
             if not x["converged"]:  # a stalled level: how far the state drifted while creeping
                 e = {k: _err(x, ref, k, kind) for k, _, kind in QUANTITIES}
                 parts.append(f"level {x['tol']:.0e} NOT reached in {x['steps']} steps (force residual stuck at "
                              f"{x['md_residuals']['force']:.0e}); that state against the reference: ΔΦ "
-                             f"{e['phi']:+.0e}, Δz* {e['zstar']:+.0e}, ΔB/B {e['bulk']:+.0e}, ΔG/G {e['shear']:+.0e}")
+                             f"{e['packing_fraction']:+.0e}, Δz* {e['coordination_backbone']:+.0e}, "
+                             f"ΔB/B {e['bulk_modulus']:+.0e}, ΔG/G {e['shear_modulus']:+.0e}")
         pe = abs(ref["core_pressure_error"] - first["core_pressure_error"])
         if pe > 0.1 * first["tol"]:  # only where the pressure error is the one near its tolerance
             parts.append("at 1e-02, (|ΔB|/B, |ΔG|/G) / |Δ(P/P*)| = " + ", ".join(
-                f"{abs(_err(first, ref, k, 'rel')) / pe:.2f}" for k in ("bulk", "shear")))
+                f"{abs(_err(first, ref, k, 'rel')) / pe:.2f}" for k in ("bulk_modulus", "shear_modulus")))
         out.append(f"* Tolerance, {rec['state']} seed {rec['seed']}: the preparation at 1e-2 took {first['cpu_s']:.1f} "
                    f"CPU s; relaxing it on to {ref['tol']:.0e} took {extra:.1f} s more "
                    f"({100 * extra / first['cpu_s']:.0f} %, {sum(x['steps'] for x in rec['levels'][1:])} steps).  "
@@ -416,7 +426,8 @@ def summary_lines(tols: list[dict], sets: list[dict]) -> list[str]:
             e = {k: _err(dflt[0], lv[0], k, kind) for k, _, kind in QUANTITIES}
             out.append(f"* Route, {rec['state']} seed {rec['seed']}: the default preparation (equilibrated at 1e-4 "
                        f"directly) against the 1e-4 level of the sequence (same compaction, through 1e-2 and 1e-3): "
-                       f"ΔΦ {e['phi']:+.0e}, Δz* {e['zstar']:+.0e}, ΔB/B {e['bulk']:+.0e}, ΔG/G {e['shear']:+.0e}.")
+                       f"ΔΦ {e['packing_fraction']:+.0e}, Δz* {e['coordination_backbone']:+.0e}, "
+                       f"ΔB/B {e['bulk_modulus']:+.0e}, ΔG/G {e['shear_modulus']:+.0e}.")
     for state in sorted({r["state"] for r in sets}):
         runs = [r for r in sets if r["state"] == state]
         sig = default_sigma(runs)
@@ -437,8 +448,10 @@ def summary_lines(tols: list[dict], sets: list[dict]) -> list[str]:
                        f"{st['cpu_s'] / dflt['cpu_s']:.2f} of the default mean; mean change against the mean of the "
                        f"{len(base)} default runs: " + ", ".join(parts) + ".")
         if sig:
-            out.append(f"* {state}, seed-to-seed σ at the default ({sig['n']} seeds): Φ {sig['phi']:.4f}, z* "
-                       f"{sig['zstar']:.3f}, B {sig['bulk']:.1e}, G {sig['shear']:.1e} (relative).")
+            out.append(f"* {state}, seed-to-seed σ at the default ({sig['n']} seeds): "
+                       f"Φ {sig['packing_fraction']:.4f}, "
+                       f"z* {sig['coordination_backbone']:.3f}, B {sig['bulk_modulus']:.1e}, "
+                       f"G {sig['shear_modulus']:.1e} (relative).")
     return out
 
 

@@ -381,13 +381,14 @@ def run_lammps(state: str, n: int, seed: int, max_steps: int, lmp: str, keep: Pa
         "reached_lammps_criteria": fin.group(7) == "1",
         # from then on the force, torque and pressure criteria held at every check
         "static_criteria_step": sstep, "kinetic_ratio_at_static_step": skin,
-        "lammps_final": {"P": float(fin.group(2)), "phi": float(fin.group(3)), "force_residual": float(fin.group(4)),
+        "lammps_final": {"P": float(fin.group(2)), "packing_fraction": float(fin.group(3)),
+                         "force_residual": float(fin.group(4)),
                          "torque_residual": float(fin.group(5)), "kinetic_ratio": float(fin.group(6))},
         "check": {"force_residual": rep.force_residual, "torque_residual": rep.torque_residual,
                   "pressure_Pa": rep.pressure, "pressure_error": rep.pressure / PRESSURE - 1.0,
                   "is_equilibrium_1e-4": bool(rep.is_equilibrium(1e-4) and abs(rep.pressure / PRESSURE - 1) < 1e-4),
                   "rattler_fraction": rep.rattler_fraction, "n_contacts": rep.n_contacts},
-        "phi": pack.packing_fraction, "z_backbone": coordination_backbone(c, ratt),
+        "packing_fraction": pack.packing_fraction, "coordination_backbone": coordination_backbone(c, ratt),
         "parameters": p, "load_average_start": load0, "load_average_end": os.getloadavg()[0],
     }
     return rec
@@ -406,7 +407,8 @@ def run_ours(state: str, n: int, seed: int) -> dict:
     cpu = time.process_time() - t0
     log = run.log_arrays()
     # milestones, to set beside a LAMMPS run that stopped early: first step at Φ ≥ x, end of the compaction
-    milestones = {f"phi_{x:g}": (int(log["step"][np.argmax(log["phi"] >= x)]) if (log["phi"] >= x).any() else None)
+    phi = log["packing_fraction"]
+    milestones = {f"phi_{x:g}": (int(log["step"][np.argmax(phi >= x)]) if (phi >= x).any() else None)
                   for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6)}
     milestones["compact_end"] = int(log["step"][log["phase"] == 0].max())
     return _ours_record(pack, state, seed, cpu, milestones, load0)
@@ -438,8 +440,8 @@ def _ours_record(pack, state: str, seed: int, cpu: float, milestones, load0) -> 
     c = find_contacts(pack)
     ratt = rattlers(c, pack.n, False)
     return {"code": "quasistatic", "state": state, "n": n, "seed": seed, "cpu_s": cpu, "source": source_state(),
-            "steps": int(pack.metadata["steps"]), "milestones": milestones, "phi": pack.packing_fraction,
-            "z_backbone": coordination_backbone(c, ratt),
+            "steps": int(pack.metadata["steps"]), "milestones": milestones, "packing_fraction": pack.packing_fraction,
+            "coordination_backbone": coordination_backbone(c, ratt),
             "us_per_particle_step_cpu": cpu / (pack.metadata["steps"] * n) * 1e6,
             "check": {"force_residual": rep.force_residual, "torque_residual": rep.torque_residual,
                       "pressure_Pa": rep.pressure, "pressure_error": rep.pressure / PRESSURE - 1.0,
@@ -459,7 +461,7 @@ def partial_run(path: Path) -> dict:
             "last_step": int(last[0]), "force_residual": float(last[7]),
             "torque_residual": float(last[8]), "pressure_error": float(last[2] / PRESSURE - 1.0),
             "kinetic": float(last[9]), "kinetic_min_last_half": float(h[len(h) // 2:, 9].min()),
-            "phi": float(last[4]), "static_step": step,
+            "packing_fraction": float(last[4]), "static_step": step,
             "compacted_step": int(m.group(1)) if (m := re.search(r"^COMPACTED step (\d+)", text, re.M)) else None}
 
 
@@ -513,7 +515,7 @@ def markdown(doc: dict) -> str:
         code = r["code"] + (" (study file)" if r.get("source_file") else "")
         lines.append(
             f"| {code} | {r['state']}{f' (tangential damping ×{td:g})' if td else ''} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
-            f"{r['us_per_particle_step_cpu']:.3f} | {r['phi']:.4f} | {r['z_backbone']:.3f} | "
+            f"{r['us_per_particle_step_cpu']:.3f} | {r['packing_fraction']:.4f} | {r['coordination_backbone']:.3f} | "
             f"{ck['force_residual']:.1e} | {ck['torque_residual']:.1e} | {ck['pressure_error']:.1e} | "
             f"{'yes' if ck['is_equilibrium_1e-4'] else 'no'} | {load} |")
     lm = [r for r in doc["runs"] if r["code"] == "lammps"]
@@ -538,14 +540,14 @@ def markdown(doc: dict) -> str:
                   + (f"compaction done at step {pr['compacted_step']}" if pr["compacted_step"] else "compaction not done")
                   + f"); at the end max |ΣF| / ⟨F_N⟩ = {pr['force_residual']:.1e}, torque "
                   f"{pr['torque_residual']:.1e}, P/P* − 1 = {pr['pressure_error']:.1e}, E_kin/E_el = {pr['kinetic']:.1e} "
-                  f"(min {pr['kinetic_min_last_half']:.1e} over the second half of the run); Φ = {pr['phi']:.5f}; "
+                  f"(min {pr['kinetic_min_last_half']:.1e} over the second half of the run); Φ = {pr['packing_fraction']:.5f}; "
                   + (f"force, torque and pressure criteria held from step {pr['static_step']} on." if pr["static_step"]
                      else "force, torque and pressure criteria not all held at the end.")]
         for o in doc["runs"]:
             ms = o.get("milestones")
             if o["code"] != "quasistatic" or not ms or (o["state"], o["n"], o["seed"]) != (pr["state"], pr["n"], pr["seed"]):
                 continue
-            below = [x for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6) if x <= pr["phi"] and ms.get(f"phi_{x:g}")]
+            below = [x for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6) if x <= pr["packing_fraction"] and ms.get(f"phi_{x:g}")]
             lines += ["", f"Ours on the same gas: " + (f"Φ ≥ {below[-1]:g} at step {ms[f'phi_{below[-1]:g}']}, " if below else "")
                       + f"compaction done at step {ms['compact_end']}, every criterion met at step {o['steps']}."]
     for r in lm[:2]:
@@ -592,10 +594,14 @@ def main(argv=None) -> int:
             for r in recs:
                 r["date"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
                 print(f"{r['code']:>11s} {state} N={args.n}: CPU {r['cpu_s']:.1f} s, {r['steps']} steps, "
-                      f"phi {r['phi']:.4f}, z* {r['z_backbone']:.3f}, check {r['check']}", flush=True)
+                      f"Phi {r['packing_fraction']:.4f}, z* {r['coordination_backbone']:.3f}, check {r['check']}",
+                      flush=True)
                 with open(runs_file, "a") as f:
                     f.write(json.dumps(r) + "\n")
-    runs = [json.loads(x) for x in runs_file.read_text().splitlines() if x.strip()] if runs_file.exists() else []
+    from quasistatic.vocabulary import current_names  # runs recorded earlier: phi, z_backbone
+
+    runs = [current_names(json.loads(x)) for x in runs_file.read_text().splitlines() if x.strip()] \
+        if runs_file.exists() else []
     for r in runs:  # runs recorded before the static step was computed: from their saved log
         if r["code"] == "lammps" and r.get("static_criteria_step") is None:
             for log in (LOGS / f"log_{r['state']}_N{r['n']}_seed{r['seed']}.lammps",

@@ -54,8 +54,9 @@ def main(argv=None) -> int:
     stem = f"Dmu{args.mu0:g}"
     p10, p100, projected = loose_d(args.mu0, args.n, args.seed, checkpoint=out / f"{stem}.ckpt")
     io.save(out / f"{stem}_100kPa.h5", p100, series=[p10, p100], labels=["10000", "100000"])
-    print(f"{stem}: 10 kPa (mu {args.mu0:g}) phi {p10.packing_fraction:.4f} z* {p10.metadata['zstar']:.3f}; "
-          f"100 kPa (mu {MU}) phi {p100.packing_fraction:.4f} z* {p100.metadata['zstar']:.3f}; "
+    print(f"{stem}: 10 kPa (mu {args.mu0:g}) Phi {p10.packing_fraction:.4f} "
+          f"z* {p10.metadata['coordination_backbone']:.3f}; 100 kPa (mu {MU}) Phi {p100.packing_fraction:.4f} "
+          f"z* {p100.metadata['coordination_backbone']:.3f}; "
           f"{projected} of {len(p10.contact_forces)} springs projected")
     return 0
 

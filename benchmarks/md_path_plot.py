@@ -24,7 +24,9 @@ def main(argv=None) -> int:
     ap.add_argument("--jsonl", default=str(HERE / "md_prepare.jsonl"))
     ap.add_argument("--out", default=str(HERE / "md_path.png"))
     args = ap.parse_args(argv)
-    recs = [json.loads(x) for x in Path(args.jsonl).read_text().splitlines() if x.strip()]
+    from quasistatic.vocabulary import current_names  # records of earlier versions: phi, zstar
+
+    recs = [current_names(json.loads(x)) for x in Path(args.jsonl).read_text().splitlines() if x.strip()]
     recs = [r for r in recs if r.get("path")]
     if not recs:
         print("no compression paths recorded")
@@ -33,8 +35,8 @@ def main(argv=None) -> int:
     lines = ["| state | seed | N | P (Pa) | Φ | z* | x0 |", "|---|---|---|---|---|---|---|"]
     for r in recs:
         ps = [r["pressure"]] + [q["pressure"] for q in r["path"]]
-        phi = [r["phi"]] + [q["phi"] for q in r["path"]]
-        zs = [r["zstar"]] + [q["zstar"] for q in r["path"]]
+        phi = [r["packing_fraction"]] + [q["packing_fraction"] for q in r["path"]]
+        zs = [r["coordination_backbone"]] + [q["coordination_backbone"] for q in r["path"]]
         x0 = [r["rattler_fraction"]] + [q["rattler_fraction"] for q in r["path"]]
         lab = f"{r['state']} s{r['seed']} N={r['n']}"
         ax1.semilogx(ps, phi, "o-", label=lab)

@@ -27,7 +27,9 @@ from quasistatic import io  # noqa: E402
 from quasistatic.equilibrium import equilibrium_report  # noqa: E402
 from quasistatic.md import compress_isotropic, prepare_state  # noqa: E402
 
-RANGES = {  # issue 3, N = 4000 at 10 kPa: (phi range, z* range)
+#: What a record keeps of a state's metadata (the names of quasistatic.md.prepare_state's).
+QUANTITIES = ("packing_fraction", "coordination", "coordination_backbone", "rattler_fraction")
+RANGES = {  # issue 3, N = 4000 at 10 kPa: (Φ range, z* range)
     "A": ((0.634, 0.641), (5.9, 6.2)),
     "B": (None, (5.6, 6.0)),
     "C": ((0.628, 0.640), (4.3, 4.8)),
@@ -60,8 +62,8 @@ def main(argv=None) -> int:
             cpu = time.process_time() - t
             rep = equilibrium_report(p)
             md = p.metadata
-            rec = {"state": st, "seed": seed, "n": args.n, "pressure": args.pressure, "phi": md["phi"], "z": md["z"],
-                   "zstar": md["zstar"], "rattler_fraction": md["rattler_fraction"], "steps": md["steps"],
+            rec = {"state": st, "seed": seed, "n": args.n, "pressure": args.pressure,
+                   **{q: md[q] for q in QUANTITIES}, "steps": md["steps"],
                    "cpu_s": cpu, "core_force_residual": rep.force_residual,
                    "core_torque_residual": rep.torque_residual, "core_pressure": rep.pressure,
                    "settings": md["settings"], "quasistatic": quasistatic.__version__,
@@ -70,18 +72,18 @@ def main(argv=None) -> int:
                 io.save(Path(args.save) / f"{st}_n{args.n}_s{seed}.h5", p, results={"prepare": md})
             if args.compress:
                 path = compress_isotropic(p, [1e5, 1e6, 1e7, 1e8], progress=False)
-                rec["path"] = [{"pressure": q.metadata["pressure_target"], "phi": q.metadata["phi"],
-                                "z": q.metadata["z"], "zstar": q.metadata["zstar"],
-                                "rattler_fraction": q.metadata["rattler_fraction"]} for q in path]
+                rec["path"] = [{"pressure": q.metadata["pressure_target"], **{k: q.metadata[k] for k in QUANTITIES}}
+                               for q in path]
             rec["cpu_s_total"] = time.process_time() - t
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             with open(args.out, "a") as f:
                 f.write(json.dumps(rec) + "\n")
             pr, zr = RANGES[st]
-            ok_p = "-" if pr is None else ("ok" if pr[0] <= rec["phi"] <= pr[1] else "OUT")
-            ok_z = "ok" if zr[0] <= rec["zstar"] <= zr[1] else "OUT"
+            ok_p = "-" if pr is None else ("ok" if pr[0] <= rec["packing_fraction"] <= pr[1] else "OUT")
+            ok_z = "ok" if zr[0] <= rec["coordination_backbone"] <= zr[1] else "OUT"
             rows.append(rec)
-            print(f"{st} seed {seed}: phi = {rec['phi']:.4f} ({ok_p}), z* = {rec['zstar']:.3f} ({ok_z}), "
+            print(f"{st} seed {seed}: Phi = {rec['packing_fraction']:.4f} ({ok_p}), "
+                  f"z* = {rec['coordination_backbone']:.3f} ({ok_z}), "
                   f"x0 = {rec['rattler_fraction']:.3f}, steps = {rec['steps']}, cpu = {cpu:.0f} s, "
                   f"core residuals {rep.force_residual:.1e}/{rep.torque_residual:.1e}", flush=True)
     return 0

@@ -294,7 +294,7 @@ def stats(xs) -> dict:
 def write_markdown(rec, path) -> None:
     t = rec["timings"]
     lines = [f"# MD step: µs per particle-step (CPU), N = {rec['system']['n']}, one core", "",
-             f"System: Φ = {rec['system']['phi']:.4f}, z = {rec['system']['z']:.2f}, "
+             f"System: Φ = {rec['system']['packing_fraction']:.4f}, z = {rec['system']['coordination']:.2f}, "
              f"{rec['system']['pairs_per_grain']:.2f} list pairs and {rec['system']['contacts_per_grain']:.2f} "
              f"contacts per grain, P = {rec['system']['pressure']:.3g} Pa, μ = 0.3, dt = 0.04 τ_c, skin 0.15 d; "
              f"{rec['repeats']} alternating repeats of {rec['steps']} steps; load average "
@@ -362,11 +362,13 @@ def main(argv=None) -> int:
     probe = Engine.from_packing(pack)
     sysd = md_lammps.system(probe, args.pressure)
     cf = pack.contact_forces
-    system = {"n": pack.n, "phi": pack.packing_fraction, "z": 2.0 * len(cf) / pack.n, "pressure": args.pressure,
+    system = {"n": pack.n, "packing_fraction": pack.packing_fraction, "coordination": 2.0 * len(cf) / pack.n,
+              "pressure": args.pressure,
               "pairs_per_grain": probe.npair / pack.n, "contacts_per_grain": len(cf) / pack.n, "dt": sysd["dt"],
               "skin": sysd["skin"], "zeta": sysd["zeta"], "velocity_rms_over_d_per_tau_i": 0.01,
               "packing": path.name}
-    print(f"N = {pack.n}, phi = {system['phi']:.4f}, z = {system['z']:.2f}, {system['pairs_per_grain']:.2f} pairs "
+    print(f"N = {pack.n}, Phi = {system['packing_fraction']:.4f}, z = {system['coordination']:.2f}, "
+          f"{system['pairs_per_grain']:.2f} pairs "
           f"per grain, dt = {sysd['dt']:.3e} s, skin = {sysd['skin']:.3e} m")
     codes = [("quasistatic, fixed cell", "fixed", None), ("quasistatic, pressure control", "pressure", None)]
     if args.before:

@@ -137,14 +137,15 @@ def cmd_run(args) -> int:
         steps, steps_load = work_steps(res.record), work_steps(res.record, 1)
         cpu_load = phase_cpu(res.record, 1)
         rec = {"label": label, "state": label[0], "n": pack.n, "seed": pack.metadata.get("seed"),
-               "start_phi": pack.packing_fraction, "start_zstar": pack.metadata.get("zstar"),
+               "start_packing_fraction": pack.packing_fraction,
+               "start_coordination_backbone": pack.metadata.get("coordination_backbone"),
                "pressure": args.pressure, "inertia_number": args.inertia, "to": args.to, "save_at": save_at,
                "summary": res.summary, "cpu_s": cpu, "steps": steps, "steps_loading": steps_load,
                "cpu_s_loading": cpu_load, "cpu_s_per_unit_strain": cpu / args.to,
                "cpu_s_per_unit_strain_loading_only": cpu_load / float(res.loading()["eps_a"][-1]),
                "us_per_particle_step_loading": 1e6 * cpu_load / (steps_load * pack.n),
-               "states": [{"eps_a": s.metadata["eps_a"], "q_p": s.metadata["q_p"], "phi": s.metadata["phi"],
-                           "zstar": s.metadata["zstar"], "hold": s.metadata["hold"]} for s in res.states],
+               "states": [{k: s.metadata[k] for k in ("eps_a", "q_p", "packing_fraction", "coordination_backbone",
+                                                       "hold")} for s in res.states],
                "load_average_start": load0, **_machine()}
         if args.save:
             out = Path(args.save) / f"{label}.h5"
@@ -159,7 +160,8 @@ def cmd_run(args) -> int:
         sm = res.summary
         cs = sm.get("critical", {})
         print(f"{label}: peak q/P {sm['q_peak_p']:.3f} at {sm['eps_peak']:.4f}, critical q/P {cs.get('q_p', np.nan):.3f}"
-              f" (phi_c {cs.get('phi_deg', np.nan):.2f} deg), Phi_c {cs.get('solid_fraction', np.nan):.4f}, "
+              f" (friction angle {cs.get('friction_angle_critical_deg', np.nan):.2f} deg), "
+              f"Phi_c {cs.get('packing_fraction', np.nan):.4f}, "
               f"cpu {cpu:.0f} s ({rec['cpu_s_per_unit_strain']:.0f} s per unit strain), load {load0:.1f}",
               flush=True)
     return 0
@@ -192,7 +194,12 @@ def cmd_tangent(args) -> int:
 
 
 def _read(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    """The records, under today's names (those of older records renamed: quasistatic.vocabulary)."""
+    from quasistatic.vocabulary import current_names
+
+    if not path.exists():
+        return []
+    return [current_names(json.loads(line)) for line in path.read_text().splitlines() if line.strip()]
 
 
 def _spread(values) -> str:
@@ -225,10 +232,12 @@ def cmd_report(args) -> int:
         lat = sm.get("lateral", {})
         lines.append(
             f"| {r['label']} | {r['n']} | {r['pressure']:g} | {r['inertia_number']:g} | {r['to']:g} | "
-            f"{r['start_phi']:.4f} | {sm['q_peak_p']:.3f} | {sm['eps_peak']:.4f} | {sm['phi_peak_deg']:.1f} | "
-            f"{sm['ev_max']:.4f} | {cs.get('q_p', float('nan')):.3f} ± {cs.get('q_p_std', float('nan')):.3f} | "
-            f"{cs.get('phi_deg', float('nan')):.1f} | {cs.get('solid_fraction', float('nan')):.4f} | "
-            f"{cs.get('zstar', float('nan')):.3f} | {cs.get('n3_2', float('nan')):.4f} | "
+            f"{r['start_packing_fraction']:.4f} | {sm['q_peak_p']:.3f} | {sm['eps_peak']:.4f} | "
+            f"{sm['friction_angle_peak_deg']:.1f} | "
+            f"{sm['eps_v_max']:.4f} | {cs.get('q_p', float('nan')):.3f} ± {cs.get('q_p_std', float('nan')):.3f} | "
+            f"{cs.get('friction_angle_critical_deg', float('nan')):.1f} | "
+            f"{cs.get('packing_fraction', float('nan')):.4f} | "
+            f"{cs.get('coordination_backbone', float('nan')):.3f} | {cs.get('n2', float('nan')):.4f} | "
             f"{cs.get('dilatancy', float('nan')):+.3f} | {lat.get('mean', float('nan')):+.1e} / "
             f"{lat.get('rms', float('nan')):.1e} | {r['cpu_s']:.0f} | {r['cpu_s_per_unit_strain']:.0f} | "
             f"{r['load_average_start']:.1f} |")
@@ -240,9 +249,11 @@ def cmd_report(args) -> int:
     for (st, n, _, _), rs in sorted(groups.items()):
         cs = [r["summary"].get("critical", {}) for r in rs]
         lines.append(f"| {st} | {n} | {_spread([r['summary']['q_peak_p'] for r in rs])} | "
-                     f"{_spread([r['summary']['phi_peak_deg'] for r in rs])} | {_spread([c.get('q_p') for c in cs])} | "
-                     f"{_spread([c.get('phi_deg') for c in cs])} | {_spread([c.get('solid_fraction') for c in cs])} | "
-                     f"{_spread([c.get('zstar') for c in cs])} |")
+                     f"{_spread([r['summary']['friction_angle_peak_deg'] for r in rs])} | "
+                     f"{_spread([c.get('q_p') for c in cs])} | "
+                     f"{_spread([c.get('friction_angle_critical_deg') for c in cs])} | "
+                     f"{_spread([c.get('packing_fraction') for c in cs])} | "
+                     f"{_spread([c.get('coordination_backbone') for c in cs])} |")
     tang = _read(TANGENT)
     if tang:
         lines += ["", "## Tangent check (quasistatic check-tangent)", "",
@@ -275,7 +286,8 @@ def _pictures(folder: Path, runs) -> None:
 
     sin = math.sin(math.radians(20.0))
     curves = [(f.stem, io.load_log(f)) for f in files]
-    plot_triaxial(curves, RESULTS / "md_triaxial.png", critical_q_p=2 * sin / (1 - sin), critical_phi=0.596,
+    plot_triaxial(curves, RESULTS / "md_triaxial.png", critical_q_p=2 * sin / (1 - sin),
+                  critical_packing_fraction=0.596,
                   title="Triaxial compression, P = 100 kPa, I = 1e-3 (dashed: review's φc = 20°, Φc = 0.596)")
     first = files[0]
     states, labels = io.load_series(first)

@@ -50,9 +50,10 @@ def analyse(label: str, path: Path, start: float) -> dict:
     c = sm["critical"]
     excess = sm["q_peak_p"] - c["q_p"]
     return {"label": label, "file": str(path), "zeta": res.get("zeta"), "inertia_number": res.get("inertia_number"),
-            "phi_initial": sm["phi_initial"], "zstar_initial": float(rows["zstar"][0]),
-            "eps_end": end, "q_peak_p": sm["q_peak_p"], "eps_peak": sm["eps_peak"], "phi_at_peak": sm["phi_at_peak"],
-            "phi_max": sm["phi_max"], "eps_phi_max": sm["eps_phi_max"], "critical": c,
+            "packing_fraction_initial": sm["packing_fraction_initial"],
+            "coordination_backbone_initial": float(rows["coordination_backbone"][0]), "eps_end": end,
+            **{k: sm[k] for k in ("q_peak_p", "eps_peak", "packing_fraction_at_peak", "packing_fraction_max",
+                                  "eps_packing_fraction_max")}, "critical": c,
             "excess": excess, "excess_relative": excess / c["q_p"], "excess_in_smooth_std": excess / c["q_smooth_std"],
             # the log's CPU clock continues over resumed processes (the result's own counts only the last)
             "steps": res.get("steps"), "cpu_s": float(np.nanmax(rec["cpu_s"])), "record": rec}
@@ -77,10 +78,13 @@ def report(rows: list[dict], start: float) -> list[str]:
         c = r["critical"]
         cpu = f"{r['cpu_s']:.0f}" if r["cpu_s"] is not None else "-"
         lines.append(
-            f"| {r['label']} | {r['zeta']:g} | {r['inertia_number']:g} | {r['phi_initial']:.4f} | {r['zstar_initial']:.3f} | {r['eps_end']:.3f} | "
-            f"{r['q_peak_p']:.3f} | {r['eps_peak']:.3f} | {r['phi_at_peak']:.4f} | {r['phi_max']:.4f} "
-            f"({r['eps_phi_max']:.3f}) | {c['q_p']:.3f} ± {c['q_p_sem']:.3f} | {c['correlation_length']:.3f} | "
-            f"{c['phi_deg']:.2f} | {c['solid_fraction']:.4f} | {c['zstar']:.3f} | {c['n3_2']:.4f} | "
+            f"| {r['label']} | {r['zeta']:g} | {r['inertia_number']:g} | {r['packing_fraction_initial']:.4f} | "
+            f"{r['coordination_backbone_initial']:.3f} | {r['eps_end']:.3f} | "
+            f"{r['q_peak_p']:.3f} | {r['eps_peak']:.3f} | {r['packing_fraction_at_peak']:.4f} | "
+            f"{r['packing_fraction_max']:.4f} ({r['eps_packing_fraction_max']:.3f}) | "
+            f"{c['q_p']:.3f} ± {c['q_p_sem']:.3f} | {c['correlation_length']:.3f} | "
+            f"{c['friction_angle_critical_deg']:.2f} | {c['packing_fraction']:.4f} | {c['coordination_backbone']:.3f} | "
+            f"{c['n2']:.4f} | "
             f"{c['dilatancy']:+.3f} | {r['excess_relative']:+.1%} | {r['excess_in_smooth_std']:.1f} | "
             f"{r['steps']} | {cpu} |")
     groups: dict[str, list[dict]] = {}
@@ -91,13 +95,13 @@ def report(rows: list[dict], start: float) -> list[str]:
     for g, rs in sorted(groups.items()):
         qc = [r["critical"]["q_p"] for r in rs]
         lines.append(f"| {g} | {len(rs)} | {_spread(qc, '.3f')} | {friction_angle(float(np.mean(qc))):.2f} | "
-                     f"{_spread([r['critical']['solid_fraction'] for r in rs], '.4f')} | "
-                     f"{_spread([r['critical']['zstar'] for r in rs], '.3f')} | "
-                     f"{_spread([r['critical']['n3_2'] for r in rs], '.4f')} | "
+                     f"{_spread([r['critical']['packing_fraction'] for r in rs], '.4f')} | "
+                     f"{_spread([r['critical']['coordination_backbone'] for r in rs], '.3f')} | "
+                     f"{_spread([r['critical']['n2'] for r in rs], '.4f')} | "
                      f"{_spread([r['q_peak_p'] for r in rs], '.3f')} | "
                      f"{_spread([r['excess_relative'] for r in rs], '.3f')} |")
     allq = [r["critical"]["q_p"] for r in rows]
-    allf = [r["critical"]["solid_fraction"] for r in rows]
+    allf = [r["critical"]["packing_fraction"] for r in rows]
     lines += ["", f"All samples: q/P_c = {_spread(allq, '.3f')} (φ_c = {friction_angle(float(np.mean(allq))):.2f}°), "
               f"Φ_c = {_spread(allf, '.4f')}."]
     return lines
@@ -107,9 +111,10 @@ def _plot(rows: list[dict], start: float, path: Path) -> None:
     from quasistatic.plots import plot_triaxial
 
     qc = float(np.mean([r["critical"]["q_p"] for r in rows]))
-    fc = float(np.mean([r["critical"]["solid_fraction"] for r in rows]))
+    fc = float(np.mean([r["critical"]["packing_fraction"] for r in rows]))
     # q/P smoothed as in the table (the raw chunk means hide the maximum in noise)
-    plot_triaxial([(r["label"], r["record"]) for r in rows], path, critical_q_p=qc, critical_phi=fc, smooth=SMOOTH,
+    plot_triaxial([(r["label"], r["record"]) for r in rows], path, critical_q_p=qc, critical_packing_fraction=fc,
+                  smooth=SMOOTH,
                   title=f"Triaxial tests to large strain, P = 100 kPa, I = 1e-3 (q/P smoothed over {SMOOTH:g} of "
                         f"ε_a; dashed: mean critical state over ε_a ≥ {start:g})")
 

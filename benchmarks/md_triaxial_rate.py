@@ -55,7 +55,7 @@ def _versions() -> dict:
 def _thin(rows: dict, k: int = CURVE_POINTS) -> dict:
     n = rows["eps_a"].size
     idx = np.unique(np.linspace(0, n - 1, min(k, n)).round().astype(int))
-    return {name: [float(v) for v in rows[name][idx]] for name in ("eps_a", "q_p", "eps_v", "phi")}
+    return {name: [float(v) for v in rows[name][idx]] for name in ("eps_a", "q_p", "eps_v", "packing_fraction")}
 
 
 def cmd_run(args) -> int:
@@ -86,15 +86,19 @@ def cmd_run(args) -> int:
                     f.write(json.dumps(rec) + "\n")
                 c = res.summary.get("critical", {})
                 print(f"{label} I={inertia:g} zeta={zeta:g}: peak q/P {res.summary['q_peak_p']:.3f}, "
-                      f"critical q/P {c.get('q_p', float('nan')):.3f} (phi_c {c.get('phi_deg', float('nan')):.2f} deg), "
+                      f"critical q/P {c.get('q_p', float('nan')):.3f} "
+                      f"(friction angle {c.get('friction_angle_critical_deg', float('nan')):.2f} deg), "
                       f"CPU {cpu:.0f} s", flush=True)
     return cmd_report(args)
 
 
 def _records() -> list[dict]:
+    """The records, under today's names (those of older records renamed: quasistatic.vocabulary)."""
+    from quasistatic.vocabulary import current_names
+
     if not RUNS.exists():
         return []
-    return [json.loads(x) for x in RUNS.read_text().splitlines() if x.strip()]
+    return [current_names(json.loads(x)) for x in RUNS.read_text().splitlines() if x.strip()]
 
 
 def cmd_report(args) -> int:
@@ -126,8 +130,9 @@ def cmd_report(args) -> int:
                      f"{'yes' if r.get('unloading_rescale', True) else 'no'} | "
                      f"{'yes' if r.get('affine_contact_velocity', True) else 'no'} | {s['q_peak_p']:.3f} | "
                      f"{s['eps_peak']:.3f} | {c.get('q_p', np.nan):.3f} ± {c.get('q_p_std', np.nan):.3f} | "
-                     f"{ell:.3f} | {se:.3f} | {c.get('phi_deg', np.nan):.2f} | {c.get('solid_fraction', np.nan):.4f} | "
-                     f"{c.get('zstar', np.nan):.3f} | {c.get('dilatancy', np.nan):+.3f} | {r['steps']} | "
+                     f"{ell:.3f} | {se:.3f} | {c.get('friction_angle_critical_deg', np.nan):.2f} | "
+                     f"{c.get('packing_fraction', np.nan):.4f} | "
+                     f"{c.get('coordination_backbone', np.nan):.3f} | {c.get('dilatancy', np.nan):+.3f} | {r['steps']} | "
                      f"{r['cpu_s']:.0f} | {r['load_start']:.1f} |")
     out = RESULTS / "md_triaxial_rate.md"
     with io.atomic_path(out) as tmp:

@@ -52,9 +52,10 @@ def main(argv=None) -> int:
         for p in series:
             m = p.metadata
             rep = equilibrium_report(p)
-            path.append({"pressure": m["pressure_target"], "phi": m["phi"], "zstar": m["zstar"],
-                         "z": m["z"], "rattler_fraction": m["rattler_fraction"], "steps": m.get("steps"),
-                         "core_force_residual": rep.force_residual})
+            path.append({"pressure": m["pressure_target"],
+                         **{k: m[k] for k in ("packing_fraction", "coordination_backbone", "coordination",
+                                              "rattler_fraction")},
+                         "steps": m.get("steps"), "core_force_residual": rep.force_residual})
         m0 = series[0].metadata
         recs.append({"state": state, "seed": int(seed), "n": series[0].n, "path": path,
                      "prepare_cpu_s": m0.get("cpu_seconds", m0.get("cpu_seconds_this_process")),
@@ -75,13 +76,11 @@ def main(argv=None) -> int:
         pr, zr = RANGES[r["state"]]
         first[(r["state"], r["seed"])] = q
         cpu = r["prepare_cpu_s"]
-        lines.append(f"| {r['state']} | {r['seed']} | {r['n']} | {q['phi']:.4f} | {_inside(q['phi'], pr)} | "
-                     f"{q['zstar']:.3f} | {_inside(q['zstar'], zr)} | {q['rattler_fraction']:.3f} | "
-                     f"{q['core_force_residual']:.1e} | {cpu:.0f}{'' if r['prepare_cpu_all_processes'] else ' †'} |"
-                     if cpu is not None else
-                     f"| {r['state']} | {r['seed']} | {r['n']} | {q['phi']:.4f} | {_inside(q['phi'], pr)} | "
-                     f"{q['zstar']:.3f} | {_inside(q['zstar'], zr)} | {q['rattler_fraction']:.3f} | "
-                     f"{q['core_force_residual']:.1e} |  |")
+        f, z = q["packing_fraction"], q["coordination_backbone"]
+        row = (f"| {r['state']} | {r['seed']} | {r['n']} | {f:.4f} | {_inside(f, pr)} | {z:.3f} | {_inside(z, zr)} | "
+               f"{q['rattler_fraction']:.3f} | {q['core_force_residual']:.1e} |")
+        lines.append(row + (f" {cpu:.0f}{'' if r['prepare_cpu_all_processes'] else ' †'} |" if cpu is not None
+                            else "  |"))
     if not all(r["prepare_cpu_all_processes"] for r in recs):
         lines += ["", "† a file made before the CPU time was summed over the processes of a run: the CPU "
                   "seconds of the process that finished it (for a run resumed from a checkpoint, its share only)."]
@@ -89,8 +88,9 @@ def main(argv=None) -> int:
               "| seed | Φ(C) − Φ(D) | z*(A) − z*(C) |", "|---|---|---|"]
     for k in sorted({r["seed"] for r in recs}):
         try:
-            lines.append(f"| {k} | {first[('C', k)]['phi'] - first[('D', k)]['phi']:.4f} | "
-                         f"{first[('A', k)]['zstar'] - first[('C', k)]['zstar']:.3f} |")
+            df = first[("C", k)]["packing_fraction"] - first[("D", k)]["packing_fraction"]
+            dz = first[("A", k)]["coordination_backbone"] - first[("C", k)]["coordination_backbone"]
+            lines.append(f"| {k} | {df:.4f} | {dz:.3f} |")
         except KeyError:
             pass
     lines += ["", "## Along the isotropic compression path (μ = 0.3)", "",
@@ -100,14 +100,15 @@ def main(argv=None) -> int:
     for r in recs:
         ps = [q["pressure"] for q in r["path"]]
         for q in r["path"]:
-            lines.append(f"| {r['state']} | {r['seed']} | {q['pressure']:.0e} | {q['phi']:.4f} | {q['zstar']:.3f} | "
-                         f"{q['rattler_fraction']:.3f} | {q['core_force_residual']:.1e} |")
+            lines.append(f"| {r['state']} | {r['seed']} | {q['pressure']:.0e} | {q['packing_fraction']:.4f} | "
+                         f"{q['coordination_backbone']:.3f} | {q['rattler_fraction']:.3f} | "
+                         f"{q['core_force_residual']:.1e} |")
         style = "o-" if r["seed"] == 1 else "s--"
         lab = f"{r['state']} seed {r['seed']}"
-        ax1.semilogx(ps, [q["phi"] for q in r["path"]], style, color=colors[r["state"]], label=lab, ms=4)
-        ax2.semilogx(ps, [q["zstar"] for q in r["path"]], style, color=colors[r["state"]], label=lab, ms=4)
+        for ax, k in ((ax1, "packing_fraction"), (ax2, "coordination_backbone")):
+            ax.semilogx(ps, [q[k] for q in r["path"]], style, color=colors[r["state"]], label=lab, ms=4)
     ax1.set_xlabel("P (Pa)")
-    ax1.set_ylabel("solid fraction Φ")
+    ax1.set_ylabel("packing fraction Φ")
     ax2.set_xlabel("P (Pa)")
     ax2.set_ylabel("backbone coordination z*")
     ax2.legend(fontsize=7, ncol=2)

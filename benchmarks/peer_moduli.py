@@ -204,8 +204,8 @@ def run_quasistatic(pack, repeats: int = 2) -> dict:
         best = min(best, time.process_time() - t0)
     return {"voigt": res.voigt, "affine": res.affine, "cpu_s": best, "pressure": res.pressure,
             "solver": {k: res.solver[k] for k in ("method", "n_reduced", "relative_residual", "refinement_iterations")},
-            "z_backbone": res.coordination_backbone, "rattler_fraction": res.rattler_fraction,
-            "n_contacts": res.n_contacts, "phi": res.packing_fraction}
+            "coordination_backbone": res.coordination_backbone, "rattler_fraction": res.rattler_fraction,
+            "n_contacts": res.n_contacts, "packing_fraction": res.packing_fraction}
 
 
 # ------------------------------------------------------------------ JAX MD
@@ -323,8 +323,8 @@ def compare(pack, label: str, peers, *, cg_tol: float = 1e-12, ms_rtol: float = 
     rep = equilibrium_report(pack)
     qs = run_quasistatic(pack)
     b, g = isotropic_projection(qs["voigt"])
-    rec = {"label": label, "n": pack.n, "phi": qs["phi"], "pressure_Pa": qs["pressure"],
-           "z_backbone": qs["z_backbone"], "rattler_fraction": qs["rattler_fraction"],
+    rec = {"label": label, "n": pack.n, "packing_fraction": qs["packing_fraction"], "pressure_Pa": qs["pressure"],
+           "coordination_backbone": qs["coordination_backbone"], "rattler_fraction": qs["rattler_fraction"],
            "n_contacts": qs["n_contacts"], "force_residual": rep.force_residual,
            "B_Pa": b, "G_Pa": g, "quasistatic": {"cpu_s": qs["cpu_s"], "solver": qs["solver"],
                                                 "voigt_Pa": qs["voigt"].tolist()}}
@@ -410,7 +410,8 @@ def markdown(doc: dict) -> str:
         ja = jx["agreement"] if jx else {}
         ma = ms["agreement"] if ms else {}
         lines.append(
-            f"| {r['label']} | {r['n']} | {r['pressure_Pa']:.4g} | {r['phi']:.4f} | {r['z_backbone']:.3f} | "
+            f"| {r['label']} | {r['n']} | {r['pressure_Pa']:.4g} | {r['packing_fraction']:.4f} | "
+            f"{r['coordination_backbone']:.3f} | "
             f"{r['B_Pa'] / 1e6:.5g} | {r['G_Pa'] / 1e6:.5g} | {r['quasistatic']['cpu_s']:.3f} | "
             + (f"{jx['cpu_s_excluding_compile']:.2f} ({jx['cpu_s_including_compile']:.2f}) | "
                f"{f(ja['max_abs_dC_over_max_abs_C'])} | {f(ja['dB_over_B'])} | {f(ja['dG_over_G'])} | "
@@ -442,7 +443,9 @@ def main(argv=None) -> int:
     ap.add_argument("--report", action="store_true", help="rebuild the Markdown from the JSON (and notes) only")
     args = ap.parse_args(argv)
     if args.report:
-        write(json.loads(Path(args.out).with_suffix(".json").read_text()), Path(args.out))
+        from quasistatic.vocabulary import current_names  # a record of earlier versions: phi, z_backbone
+
+        write(current_names(json.loads(Path(args.out).with_suffix(".json").read_text())), Path(args.out))
         return 0
     peers = [p.strip() for p in args.peers.split(",") if p.strip()]
     doc = {"benchmark": "peer_moduli", "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

@@ -2,7 +2,7 @@
 
 Derivation: docs/theory.md.  Summary of the conventions:
 
-* DOFs, particle-major: grain g owns ``x[p*g : p*g+p]`` = (u_g, θ_g) with p = 6 (3
+* DOFs, grain-major: grain g owns ``x[p*g : p*g+p]`` = (u_g, θ_g) with p = 6 (3
   translations in m, 3 small rotations in rad), or p = 3 (translations only) for
   frictionless contacts, where rotations carry no stiffness.
 * Strain ε: small symmetric strain of the cell, contraction positive, engineering Voigt
@@ -235,7 +235,7 @@ def assemble(
     e = _expansion(p)
     n, nc, volume = packing.n, len(contacts), packing.box.volume
 
-    # K = −Σ Eᵀ J E, scattered into particle-major DOFs as p×p blocks (ii, ij, ji, jj) of a
+    # K = −Σ Eᵀ J E, scattered into grain-major DOFs as p×p blocks (ii, ij, ji, jj) of a
     # block-sparse matrix: 4 int32 block indices per contact instead of (2p)² int64 pairs
     kloc = -(e.T @ jac @ e)  # (nc, 2p, 2p)
     local = np.arange(2 * p)

@@ -33,6 +33,9 @@ Route "speeds"
 Extrapolation (pressure outside the table's range by more than a factor
 ``PRESSURE_TOLERANCE``, inferred z* outside the fitted range by more than a quarter of it)
 is flagged in ``flags`` and warned about with :class:`ExtrapolationWarning`.
+Quantities go by the names of the glossary (docs/concepts.md): ``packing_fraction``,
+``coordination_backbone``, ``wave_speed_p`` ...; the former names of the reference table's
+columns and of a measurement's keys (``phi``, ``zstar``, ``vp`` ...) are accepted too.
 :func:`leave_one_seed_out` measures the held-out accuracy (docs/classify.md).
 """
 
@@ -48,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .vocabulary import current_names
 
 __all__ = [
     "STATES", "REFERENCE_PATH", "ExtrapolationWarning", "ReferenceTable", "SpeedModel", "Classification",
@@ -83,15 +87,27 @@ def _unique_keys(pairs) -> dict:
         out[k] = v
     return out
 
-_COLUMNS = ("state", "seed", "n", "pressure", "phi", "zstar", "x0", "bulk", "shear", "vp", "vs", "density")
+_COLUMNS = ("state", "seed", "n_particles", "pressure", "packing_fraction", "coordination_backbone", "rattler_fraction",
+            "bulk_modulus", "shear_modulus", "wave_speed_p", "wave_speed_s", "density")
+_COUNTS = ("seed", "n_particles")  # integer columns
+
+
+def _current_row(row):
+    """A sample (or measurement) with its keys under their one names (``n`` of a sample: its
+    number of grains, ``n_particles``); not a mapping: as it is."""
+    if not isinstance(row, Mapping):
+        return row
+    return current_names({("n_particles" if k == "n" and "n_particles" not in row else k): v for k, v in row.items()},
+                         recursive=False)
 
 
 @dataclass(frozen=True)
 class ReferenceTable:
     """Reference samples (one row each; SI units) with the grain material and provenance.
 
-    Columns: state, seed, n, pressure (Pa), phi, zstar, x0, bulk, shear (Pa), vp, vs (m/s),
-    density (kg/m³).  ``material``: young (Pa), poisson, solid_density (kg/m³).
+    Columns: state, seed, n_particles, pressure (Pa), packing_fraction, coordination_backbone,
+    rattler_fraction, bulk_modulus, shear_modulus (Pa), wave_speed_p, wave_speed_s (m/s),
+    density (kg/m³).  ``material`` (of the grains): young (Pa), poisson, solid_density (kg/m³).
     """
 
     columns: dict
@@ -106,7 +122,7 @@ class ReferenceTable:
         cols = {}
         for c in _COLUMNS:
             try:
-                v = np.asarray(self.columns[c], dtype=str if c == "state" else (np.int64 if c in ("seed", "n") else float))
+                v = np.asarray(self.columns[c], dtype=str if c == "state" else (np.int64 if c in _COUNTS else float))
             except (TypeError, ValueError, OverflowError) as exc:
                 raise InputError(f"reference table: column {c!r} cannot be read as numbers ({exc})") from None
             if v.shape != (n,):
@@ -168,22 +184,23 @@ class ReferenceTable:
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "ReferenceTable":
-        """From the JSON layout: {"samples": [row, ...], "material": {...}, "provenance": {...}}."""
+        """From the JSON layout: {"samples": [row, ...], "material": {...}, "provenance": {...}}
+        (rows under the former column names phi, zstar, x0, bulk, shear, vp, vs, n accepted)."""
         if not isinstance(d, Mapping):
             raise InputError(f"reference table: expected a JSON object, got {type(d).__name__}")
         try:
-            rows = d["samples"]
+            rows = [_current_row(r) for r in d["samples"]]
             cols = {c: [r[c] for r in rows] for c in _COLUMNS}
         except (KeyError, TypeError) as exc:
             raise InputError(f"reference table: malformed ({exc!r} missing)") from None
         for c in _COLUMNS[1:]:  # numbers, not text or booleans; integers where counted
             for k, v in enumerate(cols[c]):
                 ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-                if ok and c in ("seed", "n"):
+                if ok and c in _COUNTS:
                     ok = float(v).is_integer()
                 if not ok:
                     raise InputError(f"reference table: samples[{k}].{c} = {v!r} is not "
-                                     f"{'an integer' if c in ('seed', 'n') else 'a number'}")
+                                     f"{'an integer' if c in _COUNTS else 'a number'}")
         material, provenance = d.get("material", {}), d.get("provenance", {})
         if not isinstance(material, Mapping) or not isinstance(provenance, Mapping):
             raise InputError("reference table: 'material' and 'provenance' must be JSON objects")
@@ -232,14 +249,14 @@ class ReferenceTable:
 @dataclass(frozen=True)
 class _Clusters:
     level: float
-    mean: dict  # state -> (2,) (phi, zstar)
+    mean: dict  # state -> (2,) (Φ, z*)
     spread: dict  # state -> (2,)
     count: dict
 
 
 def _clusters(table: ReferenceTable, level: float) -> _Clusters:
     t = table.select(table.level_mask(level))
-    x = np.column_stack([t["phi"], t["zstar"]])
+    x = np.column_stack([t["packing_fraction"], t["coordination_backbone"]])
     means, var_s, dof = {}, {}, {}
     for s in STATES:
         m = t["state"] == s
@@ -270,7 +287,8 @@ class SpeedModel:
 
     ``coef``: (p, 2) coefficients (columns G, B); ``terms``: the names of the p regressors;
     ``cov``: 2×2 residual covariance (dof n − p); ``rmse``: residual rms of each equation;
-    ``n``: samples fitted; ``zstar_range``, ``pressure_range``: what the fit covers.
+    ``n``: samples fitted; ``coordination_backbone_range``, ``pressure_range``: what the fit
+    covers.
     """
 
     terms: tuple
@@ -279,7 +297,7 @@ class SpeedModel:
     rmse: np.ndarray
     n: int
     young: float
-    zstar_range: tuple
+    coordination_backbone_range: tuple
     pressure_range: tuple
 
     @classmethod
@@ -288,41 +306,45 @@ class SpeedModel:
         E = float(table.material["young"])
         p = table["pressure"]
         span = float(np.log10(p.max() / p.min())) if len(table) else 0.0
-        terms = ("1", "zstar", "phi") + (("log10P",) if span > 0.3 else ())
-        X = cls._design(terms, table["zstar"], table["phi"], p)
-        Y = np.column_stack([np.log(table["shear"] / _scale(E, p)), np.log(table["bulk"] / _scale(E, p))])
+        terms = ("1", "coordination_backbone", "packing_fraction") + (("log10P",) if span > 0.3 else ())
+        z = table["coordination_backbone"]
+        X = cls._design(terms, z, table["packing_fraction"], p)
+        Y = np.column_stack([np.log(table["shear_modulus"] / _scale(E, p)),
+                             np.log(table["bulk_modulus"] / _scale(E, p))])
         n, k = X.shape
         if n < k + 3:
             raise InputError(f"speed model: {n} reference samples are too few for {k} coefficients")
         coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
         res = Y - X @ coef
         cov = res.T @ res / (n - k)
-        return cls(terms, coef, cov, np.sqrt(np.diag(cov)), n, E, (float(table["zstar"].min()), float(table["zstar"].max())),
+        return cls(terms, coef, cov, np.sqrt(np.diag(cov)), n, E, (float(z.min()), float(z.max())),
                    (float(p.min()), float(p.max())))
 
     @staticmethod
     def _design(terms, zstar, phi, pressure) -> np.ndarray:
         zstar, phi, pressure = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (zstar, phi, pressure)))
-        cols = {"1": np.ones_like(phi), "zstar": zstar, "phi": phi, "log10P": np.log10(pressure / _P0)}
+        cols = {"1": np.ones_like(phi), "coordination_backbone": zstar, "packing_fraction": phi,
+                "log10P": np.log10(pressure / _P0)}
         return np.stack([cols[t] for t in terms], axis=-1)
 
-    def predict(self, zstar, phi, pressure, young: float | None = None) -> tuple:
+    def predict(self, coordination_backbone, packing_fraction, pressure, young: float | None = None) -> tuple:
         """(G, B) in Pa predicted for z*, Φ, P (Pa) and the grains' Young modulus (Pa)."""
         E = self.young if young is None else float(young)
-        X = self._design(self.terms, zstar, phi, pressure)
+        X = self._design(self.terms, coordination_backbone, packing_fraction, pressure)
         y = X @ self.coef
         s = _scale(E, pressure)
         g, b = np.exp(y[..., 0]) * s, np.exp(y[..., 1]) * s
         return (float(g), float(b)) if g.ndim == 0 else (g, b)
 
-    def infer_zstar(self, phi: float, pressure: float, shear: float, bulk: float, young: float | None = None) -> tuple:
+    def infer_coordination_backbone(self, packing_fraction: float, pressure: float, shear_modulus: float,
+                                    bulk_modulus: float, young: float | None = None) -> tuple:
         """(ẑ, σ_ẑ) from Φ, P (Pa), G, B (Pa): generalised least squares on the two equations."""
         E = self.young if young is None else float(young)
-        y = np.array([math.log(shear / _scale(E, pressure)), math.log(bulk / _scale(E, pressure))])
-        x0 = self._design(self.terms, 0.0, phi, pressure)
-        iz = self.terms.index("zstar")
+        y = np.array([math.log(shear_modulus / _scale(E, pressure)), math.log(bulk_modulus / _scale(E, pressure))])
+        base = self._design(self.terms, 0.0, packing_fraction, pressure)
+        iz = self.terms.index("coordination_backbone")
         a = self.coef[iz]
-        r = y - x0 @ self.coef
+        r = y - base @ self.coef
         w = np.linalg.solve(self.cov, a)
         info = float(a @ w)
         z = float(w @ r) / info
@@ -333,10 +355,12 @@ class SpeedModel:
     def to_dict(self) -> dict:
         return {"terms": list(self.terms), "coef_shear": self.coef[:, 0].tolist(), "coef_bulk": self.coef[:, 1].tolist(),
                 "residual_cov": self.cov.tolist(), "rmse": self.rmse.tolist(), "n": self.n, "young": self.young,
-                "zstar_range": list(self.zstar_range), "pressure_range": list(self.pressure_range)}
+                "coordination_backbone_range": list(self.coordination_backbone_range),
+                "pressure_range": list(self.pressure_range)}
 
     def __repr__(self) -> str:
-        fmt = lambda c: " ".join(f"{t}:{v:+.4g}" for t, v in zip(self.terms, c))  # noqa: E731
+        symbol = {"coordination_backbone": "z*", "packing_fraction": "Phi"}
+        fmt = lambda c: " ".join(f"{symbol.get(t, t)}:{v:+.4g}" for t, v in zip(self.terms, c))  # noqa: E731
         return (f"SpeedModel(ln g = [{fmt(self.coef[:, 0])}] rms {self.rmse[0]:.3g}; "
                 f"ln b = [{fmt(self.coef[:, 1])}] rms {self.rmse[1]:.3g}; n={self.n})")
 
@@ -349,11 +373,11 @@ class Classification:
     label: nearest state; route: "phi-z" or "speeds"; distances: state → distance in units
     of that state's spread; probabilities: state → relative Gaussian likelihood (sums to 1);
     p_value: χ²(2) tail of the label's distance (small: resembles no state); outlier:
-    p_value < OUTLIER_P; phi; pressure (Pa); zstar: measured z* (None if not known);
-    zstar_inferred, zstar_sigma: z* from the moduli and its 1σ uncertainty (speeds route, or
-    whenever moduli are known); reference_pressure: the table level used (Pa); flags:
-    warnings (extrapolation, disagreement of the routes); alternative: the other route's
-    result when both were computed.
+    p_value < OUTLIER_P; packing_fraction; pressure (Pa); coordination_backbone: measured z*
+    (None if not known); coordination_backbone_inferred, coordination_backbone_sigma: z* from
+    the moduli and its 1σ uncertainty (speeds route, or whenever moduli are known);
+    reference_pressure: the table level used (Pa); flags: warnings (extrapolation,
+    disagreement of the routes); alternative: the other route's result when both were computed.
     """
 
     label: str
@@ -362,11 +386,11 @@ class Classification:
     probabilities: dict
     p_value: float
     outlier: bool
-    phi: float
+    packing_fraction: float
     pressure: float
-    zstar: float | None
-    zstar_inferred: float | None
-    zstar_sigma: float | None
+    coordination_backbone: float | None
+    coordination_backbone_inferred: float | None
+    coordination_backbone_sigma: float | None
     reference_pressure: float
     flags: tuple = ()
     alternative: "Classification | None" = None
@@ -380,21 +404,24 @@ class Classification:
         return {
             "label": self.label, "route": self.route, "confidence": self.confidence,
             "distances": dict(self.distances), "probabilities": dict(self.probabilities), "p_value": self.p_value,
-            "outlier": self.outlier, "phi": self.phi, "pressure": self.pressure, "zstar": self.zstar,
-            "zstar_inferred": self.zstar_inferred, "zstar_sigma": self.zstar_sigma,
+            "outlier": self.outlier, "packing_fraction": self.packing_fraction, "pressure": self.pressure,
+            "coordination_backbone": self.coordination_backbone,
+            "coordination_backbone_inferred": self.coordination_backbone_inferred,
+            "coordination_backbone_sigma": self.coordination_backbone_sigma,
             "reference_pressure": self.reference_pressure, "flags": list(self.flags),
             "alternative": None if self.alternative is None else self.alternative.to_dict(),
         }
 
     def __repr__(self) -> str:
-        z = f"z*={self.zstar:.3f}" if self.zstar is not None else "z*=?"
-        if self.zstar_inferred is not None:
-            z += f", z*(speeds)={self.zstar_inferred:.3f}±{self.zstar_sigma:.3f}"
+        z = f"z*={self.coordination_backbone:.3f}" if self.coordination_backbone is not None else "z*=?"
+        if self.coordination_backbone_inferred is not None:
+            z += f", z*(speeds)={self.coordination_backbone_inferred:.3f}±{self.coordination_backbone_sigma:.3f}"
         d = " ".join(f"{s}:{self.distances[s]:.2f}" for s in STATES)
         extra = f", flags={list(self.flags)}" if self.flags else ""
         alt = f", {self.alternative.route}->{self.alternative.label}" if self.alternative is not None else ""
         return (f"Classification({self.label} by {self.route}, confidence {self.confidence:.3f}, p={self.p_value:.2g}"
-                f"{' OUTLIER' if self.outlier else ''}; phi={self.phi:.4f}, {z}; distances {d}{alt}{extra})")
+                f"{' OUTLIER' if self.outlier else ''}; phi={self.packing_fraction:.4f}, {z}; "
+                f"distances {d}{alt}{extra})")
 
 
 # ------------------------------------------------------------------------------------ inputs
@@ -442,27 +469,29 @@ def _observation(obj, table: ReferenceTable, young, poisson) -> _Obs:
         g, b = obj.shear_modulus, obj.bulk_modulus
         if not (np.isfinite(g) and np.isfinite(b) and g > 0 and b > 0):
             raise InputError(f"classify: the elastic result has no usable moduli (B = {b!r}, G = {g!r})")
-        return _Obs(_pos("phi", obj.packing_fraction), _pos("pressure", obj.pressure),
-                    _pos("zstar", obj.coordination_backbone), g, b, _pos("young", E), nu)
+        return _Obs(_pos("packing_fraction", obj.packing_fraction), _pos("pressure", obj.pressure),
+                    _pos("coordination_backbone", obj.coordination_backbone), g, b, _pos("young", E), nu)
     if isinstance(obj, Mapping):
-        known = {"phi", "pressure", "zstar", "vp", "vs", "bulk", "shear", "density", "solid_density", "young", "poisson"}
+        known = {"packing_fraction", "pressure", "coordination_backbone", "wave_speed_p", "wave_speed_s",
+                 "bulk_modulus", "shear_modulus", "density", "solid_density", "young", "poisson"}
+        obj = _current_row(obj)
         unknown = sorted(set(obj) - known)
         if unknown:
             raise InputError(f"classify: unknown keys {unknown} (known: {sorted(known)})")
-        if "phi" not in obj or "pressure" not in obj:
-            raise InputError("classify: a measurement needs 'phi' and 'pressure' (Pa)")
-        phi = _pos("phi", obj["phi"])
+        if "packing_fraction" not in obj or "pressure" not in obj:
+            raise InputError("classify: a measurement needs 'packing_fraction' and 'pressure' (Pa)")
+        phi = _pos("packing_fraction", obj["packing_fraction"])
         if phi >= 0.75:
-            raise InputError(f"classify: phi = {phi} is not a solid fraction of a sphere packing")
+            raise InputError(f"classify: packing_fraction = {phi} is not that of a sphere packing")
         P = _pos("pressure", obj["pressure"])
         E = _pos("young", obj.get("young", E))
         nu = obj.get("poisson", nu)
-        zstar = _pos("zstar", obj.get("zstar"), allow_none=True)
+        zstar = _pos("coordination_backbone", obj.get("coordination_backbone"), allow_none=True)
         g = b = None
-        if "vp" in obj or "vs" in obj:
-            if "vp" not in obj or "vs" not in obj:
-                raise InputError("classify: give both 'vp' and 'vs' (m/s)")
-            vp, vs = _pos("vp", obj["vp"]), _pos("vs", obj["vs"])
+        if "wave_speed_p" in obj or "wave_speed_s" in obj:
+            if "wave_speed_p" not in obj or "wave_speed_s" not in obj:
+                raise InputError("classify: give both 'wave_speed_p' and 'wave_speed_s' (m/s)")
+            vp, vs = _pos("wave_speed_p", obj["wave_speed_p"]), _pos("wave_speed_s", obj["wave_speed_s"])
             rho = obj.get("density")
             rho = _pos("density", rho) if rho is not None else phi * _pos(
                 "solid_density", obj.get("solid_density", table.material["solid_density"]))
@@ -471,12 +500,13 @@ def _observation(obj, table: ReferenceTable, young, poisson) -> _Obs:
             if b <= 0:
                 raise InputError(f"classify: V_P = {vp} m/s and V_S = {vs} m/s give a negative bulk modulus "
                                  "(need V_P > 2 V_S/√3)")
-        elif "bulk" in obj or "shear" in obj:
-            if "bulk" not in obj or "shear" not in obj:
-                raise InputError("classify: give both 'bulk' and 'shear' (Pa)")
-            g, b = _pos("shear", obj["shear"]), _pos("bulk", obj["bulk"])
+        elif "bulk_modulus" in obj or "shear_modulus" in obj:
+            if "bulk_modulus" not in obj or "shear_modulus" not in obj:
+                raise InputError("classify: give both 'bulk_modulus' and 'shear_modulus' (Pa)")
+            g, b = _pos("shear_modulus", obj["shear_modulus"]), _pos("bulk_modulus", obj["bulk_modulus"])
         if zstar is None and g is None:
-            raise InputError("classify: a measurement needs 'zstar' or the wave speeds 'vp', 'vs' (or 'bulk', 'shear')")
+            raise InputError("classify: a measurement needs 'coordination_backbone' or the wave speeds 'wave_speed_p', "
+                             "'wave_speed_s' (or 'bulk_modulus', 'shear_modulus')")
         return _Obs(phi, P, zstar, g, b, E, nu)
     raise InputError(f"classify: expected a Packing, an ElasticResult or a mapping of measurements, "
                      f"got {type(obj).__name__}")
@@ -519,11 +549,11 @@ def _one(route, obs: _Obs, cl: _Clusters, model: SpeedModel | None, flags_common
     flags = list(flags_common)
     zi = zs = None
     if model is not None and obs.shear is not None:
-        zi, zs = model.infer_zstar(obs.phi, obs.pressure, obs.shear, obs.bulk, obs.young)
-        lo, hi = model.zstar_range
+        zi, zs = model.infer_coordination_backbone(obs.phi, obs.pressure, obs.shear, obs.bulk, obs.young)
+        lo, hi = model.coordination_backbone_range
         margin = 0.25 * (hi - lo)
         if not (lo - margin <= zi <= hi + margin):
-            flags.append("zstar_extrapolation")
+            flags.append("coordination_backbone_extrapolation")
             warnings.warn(f"classify: z* inferred from the wave speeds, {zi:.2f}, lies outside the reference range "
                           f"[{lo:.2f}, {hi:.2f}]", ExtrapolationWarning, stacklevel=3)
     if route == "phi-z":
@@ -543,9 +573,10 @@ def classify(packing_or_result, *, table: ReferenceTable | None = None, route: s
     """Which of the states A, B, C, D a packing resembles (module docstring: the method).
 
     ``packing_or_result``: a Packing (its elastic tensor is computed), an ElasticResult, or a
-    mapping of measurements: ``phi``, ``pressure`` (Pa) and ``zstar`` and/or the wave speeds
-    ``vp``, ``vs`` (m/s) with ``density`` or ``solid_density`` (kg/m³; default the table's),
-    or ``bulk``, ``shear`` (Pa); optionally ``young`` (Pa).
+    mapping of measurements: ``packing_fraction``, ``pressure`` (Pa) and
+    ``coordination_backbone`` and/or the wave speeds ``wave_speed_p``, ``wave_speed_s`` (m/s)
+    with ``density`` or ``solid_density`` (kg/m³; default the table's), or ``bulk_modulus``,
+    ``shear_modulus`` (Pa); optionally ``young`` (Pa) and ``poisson`` of the grains.
     ``route``: "phi-z", "speeds", "both" (phi-z result with the speeds one as ``alternative``)
     or "auto" ("both" when z* and moduli are known, else whichever is possible).
     ``young``: the grains' Young modulus (Pa) for the Hertz scaling (default: the packing's
@@ -560,7 +591,7 @@ def classify(packing_or_result, *, table: ReferenceTable | None = None, route: s
     if route == "auto":
         route = "both" if (has_z and has_m) else ("phi-z" if has_z else "speeds")
     if route in ("phi-z", "both") and not has_z:
-        raise InputError("classify: route 'phi-z' needs z* (give 'zstar', or use route='speeds')")
+        raise InputError("classify: route 'phi-z' needs z* (give 'coordination_backbone', or use route='speeds')")
     if route in ("speeds", "both") and not has_m:
         raise InputError("classify: route 'speeds' needs the moduli or wave speeds (V_P, V_S)")
     flags = []
@@ -590,18 +621,19 @@ class CrossValidation:
 
     For each seed, the table without that seed's samples fits the clusters and the speed
     model, and the held-out samples are classified by both routes.  ``rows``: one dict per
-    held-out sample (state, seed, pressure, zstar, label_phi_z, label_speeds, zstar_inferred,
-    zstar_sigma); accuracies: fraction labelled correctly; zstar_rmse: rms of ẑ − z*;
-    zstar_z_rms: rms of (ẑ − z*)/σ_ẑ (≈ 1 when the reported uncertainty is right);
+    held-out sample (state, seed, pressure, coordination_backbone, label_phi_z, label_speeds,
+    coordination_backbone_inferred, coordination_backbone_sigma); accuracies: fraction
+    labelled correctly; coordination_backbone_rmse: rms of ẑ − z*; its mean σ_ẑ;
+    coordination_backbone_z_rms: rms of (ẑ − z*)/σ_ẑ (≈ 1 when the reported uncertainty is right);
     coverage_1sigma / coverage_2sigma: fraction with |ẑ − z*| ≤ σ_ẑ, 2σ_ẑ.
     """
 
     rows: tuple
     accuracy_phi_z: float
     accuracy_speeds: float
-    zstar_rmse: float
-    zstar_mean_sigma: float
-    zstar_z_rms: float
+    coordination_backbone_rmse: float
+    coordination_backbone_mean_sigma: float
+    coordination_backbone_z_rms: float
     coverage_1sigma: float
     coverage_2sigma: float
 
@@ -611,8 +643,9 @@ class CrossValidation:
 
     def __repr__(self) -> str:
         return (f"CrossValidation({len(self.rows)} held-out samples: accuracy phi-z {self.accuracy_phi_z:.3f}, "
-                f"speeds {self.accuracy_speeds:.3f}; z* from speeds rmse {self.zstar_rmse:.3f} "
-                f"(mean sigma {self.zstar_mean_sigma:.3f}, rms z-score {self.zstar_z_rms:.2f}, "
+                f"speeds {self.accuracy_speeds:.3f}; z* from speeds rmse {self.coordination_backbone_rmse:.3f} "
+                f"(mean sigma {self.coordination_backbone_mean_sigma:.3f}, "
+                f"rms z-score {self.coordination_backbone_z_rms:.2f}, "
                 f"within 1/2 sigma {self.coverage_1sigma:.2f}/{self.coverage_2sigma:.2f}))")
 
 
@@ -626,16 +659,18 @@ def leave_one_seed_out(table: ReferenceTable | None = None) -> CrossValidation:
             train = table.without_seeds(seed)
             model = SpeedModel.fit(train)
             for k in np.flatnonzero(table["seed"] == seed):
-                m = {"phi": table["phi"][k], "pressure": table["pressure"][k], "zstar": table["zstar"][k],
-                     "bulk": table["bulk"][k], "shear": table["shear"][k]}
+                m = {q: table[q][k] for q in ("packing_fraction", "pressure", "coordination_backbone", "bulk_modulus",
+                                              "shear_modulus")}
                 c = classify(m, table=train, route="both", model=model)
                 rows.append({"state": str(table["state"][k]), "seed": int(seed), "pressure": float(m["pressure"]),
-                             "zstar": float(m["zstar"]), "label_phi_z": c.label, "label_speeds": c.alternative.label,
-                             "zstar_inferred": c.zstar_inferred, "zstar_sigma": c.zstar_sigma})
+                             "coordination_backbone": float(m["coordination_backbone"]), "label_phi_z": c.label,
+                             "label_speeds": c.alternative.label,
+                             "coordination_backbone_inferred": c.coordination_backbone_inferred,
+                             "coordination_backbone_sigma": c.coordination_backbone_sigma})
     if not rows:
         raise InputError("leave_one_seed_out: empty table")
-    err = np.array([r["zstar_inferred"] - r["zstar"] for r in rows])
-    sig = np.array([r["zstar_sigma"] for r in rows])
+    err = np.array([r["coordination_backbone_inferred"] - r["coordination_backbone"] for r in rows])
+    sig = np.array([r["coordination_backbone_sigma"] for r in rows])
     return CrossValidation(
         tuple(rows), float(np.mean([r["label_phi_z"] == r["state"] for r in rows])),
         float(np.mean([r["label_speeds"] == r["state"] for r in rows])), float(np.sqrt(np.mean(err**2))),

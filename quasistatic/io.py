@@ -1,8 +1,8 @@
 """HDF5 storage: the only module that imports h5py.
 
-Schema (version 1, documented in docs/hdf5.md)::
+Schema (version 2, documented in docs/hdf5.md)::
 
-    /                       attrs: format = "quasistatic", schema_version = 1, library_version
+    /                       attrs: format = "quasistatic", schema_version = 2, library_version
     /packing                the packing of the file (for a series: the last state)
         positions (N,3) f8 m, radii (N,) f8 m, box (3,3) f8 m (columns = cell vectors)
         attrs: material (JSON), metadata (JSON)
@@ -16,7 +16,9 @@ Files are written to a temporary file in the same folder, then renamed: a crash 
 leaves a half-written file (:func:`atomic_path`, which also removes the stale temporaries of
 killed writers and turns a full disk into OutputError).  A file that is not ours, is
 truncated, has a newer schema or a malformed attribute raises :class:`FileFormatError`
-naming the file.  The CLI checks its outputs with :func:`guard_outputs` (never an input,
+naming the file.  Files of schema version 1 name some quantities otherwise (``phi``,
+``zstar`` ...): their MD metadata, log columns and results are read under the names of
+today (:mod:`quasistatic.vocabulary`).  The CLI checks its outputs with :func:`guard_outputs` (never an input,
 never a file of another kind) and locks those of long runs with :func:`output_lock`
 (docs/hdf5.md, docs/reliability.md).
 """
@@ -44,9 +46,11 @@ from . import __version__
 from .box import Box
 from .errors import FileFormatError, FileWarning, InputError, OutputError
 from .packing import ContactForces, Material, Packing
+from .vocabulary import current_metadata, current_names
 
 FORMAT = "quasistatic"
-SCHEMA_VERSION = 1
+#: 2: the quantities under their one names (docs/concepts.md, glossary); 1 read as well.
+SCHEMA_VERSION = 2
 
 # ====================================================================== writing files safely
 #: errno values that mean "no room for this file": the message says which.
@@ -437,6 +441,8 @@ def read_packing(group: "h5py.Group", where: str = "") -> Packing:
         except (InputError, TypeError, ValueError) as exc:
             raise FileFormatError(f"{where}: attribute material: {exc}") from None
         metadata = _json_attr(group.attrs, "metadata", where, default="{}")
+        if _schema(group.file) < 2:
+            metadata = current_metadata(metadata)  # phi, z, zstar of the MD protocols
         cf = None
         if "contact_forces" in group:
             g = group["contact_forces"]
@@ -451,6 +457,12 @@ def read_packing(group: "h5py.Group", where: str = "") -> Packing:
         raise FileFormatError(f"{where}: {exc}") from None
     except (OSError, ValueError, TypeError, KeyError) as exc:
         raise FileFormatError(f"{where}: unreadable ({exc})") from None
+
+
+def _schema(f) -> int:
+    """The schema version of an open file (checked by :func:`_open_checked`; ours if absent)."""
+    version = f.attrs.get("schema_version")
+    return int(version) if isinstance(version, (int, np.integer)) else SCHEMA_VERSION
 
 
 def _is_lock_error(exc: OSError) -> bool:
@@ -563,14 +575,16 @@ def load_log(path) -> dict:
     """The run log of a file: name -> 1-D array (empty dict if none)."""
     with _open_checked(path) as f:
         log = _subgroup(f, "log", path)
-        return {k: _dataset(log, k, f"{path}:/log") for k in log}
+        columns = {k: _dataset(log, k, f"{path}:/log") for k in log}
+        return columns if _schema(f) >= 2 else current_names(columns, recursive=False)
 
 
 def load_results(path) -> dict:
     """Named result dicts stored in a file."""
     with _open_checked(path) as f:
         res = _subgroup(f, "results", path)
-        return {k: _json_attr(res[k].attrs, "json", f"{path}:/results/{k}", want=None) for k in res}
+        results = {k: _json_attr(res[k].attrs, "json", f"{path}:/results/{k}", want=None) for k in res}
+        return results if _schema(f) >= 2 else {k: current_names(v) for k, v in results.items()}
 
 
 def is_quasistatic_file(path) -> bool:

@@ -190,11 +190,11 @@ STRONG_TOLERANCE = 1e-9
 class NetworkSummary:
     """Statistics of a packing's contact network (see the module docstring for conventions).
 
-    Counts: ``n_grains`` N, ``n_contacts`` nc, ``n_rattlers``, ``n_backbone_grains``,
+    Counts: ``n_particles`` N (grains), ``n_contacts`` nc, ``n_rattlers``, ``n_backbone_grains``,
     ``n_backbone_contacts``, ``n_boundary_contacts`` (contacts through a periodic image,
     image ≠ 0).  ``frictionless`` and ``min_contacts``: the rattler rule.
-    Coordination: ``z`` = 2 nc / N (all grains and contacts), ``z_star`` = z* (backbone),
-    ``x0`` = rattler fraction.
+    Coordination: ``coordination`` z = 2 nc / N (all grains and contacts),
+    ``coordination_backbone`` z* (backbone), ``rattler_fraction`` x0.
     ``components``: backbone components (:class:`Component`), largest first.
     ``count_values`` (k,) = 0, 1, 2…; ``count_histogram_all`` (k,) number of grains with that
     many contacts; ``count_histogram_backbone`` (k,) number of non-rattlers with that many
@@ -202,12 +202,12 @@ class NetworkSummary:
     Forces (backbone contacts; ``None`` if there are none): ``mean_normal_force`` ⟨F⟩ (N),
     ``force_bin_edges`` (b+1,) in units of ⟨F⟩, ``force_density`` (b,) P(F/⟨F⟩) normalised as a
     probability density (Σ P·Δ = 1), ``max_force_ratio`` max F/⟨F⟩, ``strong_fraction`` of
-    backbone contacts with F > ⟨F⟩, ``z_strong`` and ``z_weak`` (per non-rattler, they sum to
-    z*), ``strong_force_share`` Σ_strong F / Σ F, ``strong_pressure_share`` the strong
+    backbone contacts with F > ⟨F⟩, ``coordination_strong`` and ``coordination_weak`` (per
+    non-rattler, they sum to z*), ``strong_force_share`` Σ_strong F / Σ F, ``strong_pressure_share`` the strong
     contacts' part of the mean stress Σ F_N |l| (the Love–Weber trace).
     """
 
-    n_grains: int
+    n_particles: int
     n_contacts: int
     frictionless: bool
     min_contacts: int
@@ -215,9 +215,9 @@ class NetworkSummary:
     n_backbone_grains: int
     n_backbone_contacts: int
     n_boundary_contacts: int
-    z: float
-    z_star: float
-    x0: float
+    coordination: float
+    coordination_backbone: float
+    rattler_fraction: float
     components: tuple
     count_values: np.ndarray
     count_histogram_all: np.ndarray
@@ -227,8 +227,8 @@ class NetworkSummary:
     force_density: np.ndarray | None
     max_force_ratio: float | None
     strong_fraction: float | None
-    z_strong: float | None
-    z_weak: float | None
+    coordination_strong: float | None
+    coordination_weak: float | None
     strong_force_share: float | None
     strong_pressure_share: float | None
 
@@ -262,25 +262,26 @@ class NetworkSummary:
             comp += f", … ({self.n_components - 3} more)"
         rule = f"< {self.min_contacts} contacts ({'frictionless' if self.frictionless else 'with friction'})"
         return [
-            ("grains N", str(self.n_grains), ""),
+            ("grains N", str(self.n_particles), ""),
             ("contacts", str(self.n_contacts), f"{self.n_boundary_contacts} through periodic images"),
-            ("z = 2 nc / N", fmt(self.z), "all grains"),
+            ("z = 2 nc / N", fmt(self.coordination), "all grains"),
             ("rattlers", str(self.n_rattlers), f"iterative rule: {rule}"),
-            ("x0", fmt(self.x0), "rattler fraction"),
-            ("z*", fmt(self.z_star), f"{self.n_backbone_contacts} contacts / {self.n_backbone_grains} grains"),
+            ("x0", fmt(self.rattler_fraction), "rattler fraction"),
+            ("z*", fmt(self.coordination_backbone),
+             f"{self.n_backbone_contacts} contacts / {self.n_backbone_grains} grains"),
             ("backbone components", str(self.n_components), comp),
             ("<F_N>", fmt(self.mean_normal_force, ".4g"), "N, backbone contacts"),
             ("max F_N/<F_N>", fmt(self.max_force_ratio), ""),
             ("strong fraction", fmt(self.strong_fraction), "contacts with F_N > <F_N>"),
-            ("z strong / weak", f"{fmt(self.z_strong)} / {fmt(self.z_weak)}", "sum to z*"),
+            ("z strong / weak", f"{fmt(self.coordination_strong)} / {fmt(self.coordination_weak)}", "sum to z*"),
             ("strong force share", fmt(self.strong_force_share), "sum F_N (strong) / sum F_N"),
             ("strong pressure share", fmt(self.strong_pressure_share), "sum F_N|l| (strong) / sum F_N|l|"),
         ]
 
     def __repr__(self) -> str:
         sizes = self.component_sizes
-        s = (f"NetworkSummary(N={self.n_grains}, contacts={self.n_contacts}, z={self.z:.4f}, "
-             f"z*={self.z_star:.4f}, x0={self.x0:.4f}, components={self.n_components}"
+        s = (f"NetworkSummary(N={self.n_particles}, contacts={self.n_contacts}, z={self.coordination:.4f}, "
+             f"z*={self.coordination_backbone:.4f}, x0={self.rattler_fraction:.4f}, components={self.n_components}"
              f"{' ' + str(list(sizes[:3])) if sizes else ''}")
         if self.strong_fraction is not None:
             s += f", strong={self.strong_fraction:.3f}"
@@ -324,10 +325,11 @@ def network_summary(
 
     force = _force_statistics(contacts.subset(bb), n_act, force_bins)
     return NetworkSummary(
-        n_grains=n, n_contacts=len(contacts), frictionless=fr, min_contacts=minimum_contacts(fr),
+        n_particles=n, n_contacts=len(contacts), frictionless=fr, min_contacts=minimum_contacts(fr),
         n_rattlers=int(ratt.sum()), n_backbone_grains=n_act, n_backbone_contacts=int(bb.sum()),
         n_boundary_contacts=int(np.any(contacts.image != 0, axis=1).sum()),
-        z=2.0 * len(contacts) / n, z_star=float(z_star), x0=float(ratt.mean()), components=comps,
+        coordination=2.0 * len(contacts) / n, coordination_backbone=float(z_star), rattler_fraction=float(ratt.mean()),
+        components=comps,
         count_values=_ro(values), count_histogram_all=_ro(hist_all), count_histogram_backbone=_ro(hist_bb),
         **force,
     )
@@ -335,7 +337,7 @@ def network_summary(
 
 def _force_statistics(bb: Contacts, n_act: int, force_bins) -> dict:
     none = dict(mean_normal_force=None, force_bin_edges=None, force_density=None, max_force_ratio=None,
-                strong_fraction=None, z_strong=None, z_weak=None, strong_force_share=None,
+                strong_fraction=None, coordination_strong=None, coordination_weak=None, strong_force_share=None,
                 strong_pressure_share=None)
     if len(bb) == 0:
         return none
@@ -362,7 +364,7 @@ def _force_statistics(bb: Contacts, n_act: int, force_bins) -> dict:
     return dict(
         mean_normal_force=fmean, force_bin_edges=_ro(edges), force_density=_ro(density),
         max_force_ratio=float(ratio.max()), strong_fraction=float(strong.mean()),
-        z_strong=2.0 * int(strong.sum()) / n_act, z_weak=2.0 * int((~strong).sum()) / n_act,
+        coordination_strong=2.0 * int(strong.sum()) / n_act, coordination_weak=2.0 * int((~strong).sum()) / n_act,
         strong_force_share=float(f[strong].sum() / f.sum()), strong_pressure_share=float(lf[strong].sum() / lf.sum()),
     )
 

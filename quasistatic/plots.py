@@ -221,22 +221,25 @@ def _loading(record) -> dict:
     return {k: v[sel] for k, v in rec.items() if v.shape == sel.shape}
 
 
-def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_phi: float | None = None,
+def plot_triaxial(curves, path, *, critical_q_p: float | None = None,
+                  critical_packing_fraction: float | None = None,
                   smooth: float | None = None, title: str | None = None) -> Path:
     """The triaxial test against ε_a: q/P, ε_v, Φ, z*, ⟨n3²⟩, ⟨n3⁴⟩ (review Figs 6b, 12b).
 
     ``curves``: list of (label, record) with record a triaxial record (dict of 1-D arrays
-    with eps_a, q_p, eps_v, phi, zstar, n3_2, n3_4; only the loading rows are drawn).
-    Curves whose label starts with the same letter share a colour family.  ``critical_q_p``,
-    ``critical_phi``: reference critical-state values drawn as dashed lines; the isotropic
-    values 1/3 and 1/5 of the moments are dotted.  ``smooth``: draw q/P as its moving average
-    over this width of ε_a (the raw chunk means of a long test hide a maximum in noise).
+    with eps_a, q_p, eps_v, packing_fraction, coordination_backbone, n2, n4; only the loading
+    rows are drawn).  Curves whose label starts with the same letter share a colour family.
+    ``critical_q_p``, ``critical_packing_fraction``: reference critical-state values drawn as
+    dashed lines; the isotropic values 1/3 and 1/5 of the moments are dotted.  ``smooth``: draw
+    q/P as its moving average over this width of ε_a (the raw chunk means of a long test hide
+    a maximum in noise).
     """
     curves = list(curves)
     if not curves:
         raise InputError("plot_triaxial: no curves to draw")
-    panels = [("q_p", "q / P"), ("eps_v", r"$\epsilon_v$ (contraction > 0)"), ("phi", r"solid fraction $\Phi$"),
-              ("zstar", "z*"), ("n3_2", r"$\langle n_3^2\rangle$"), ("n3_4", r"$\langle n_3^4\rangle$")]
+    panels = [("q_p", "q / P"), ("eps_v", r"$\epsilon_v$ (contraction > 0)"),
+              ("packing_fraction", r"packing fraction $\Phi$"), ("coordination_backbone", "z*"),
+              ("n2", r"$\langle n_3^2\rangle$"), ("n4", r"$\langle n_3^4\rangle$")]
     fig = _figure(11.0, 6.6)
     axes = fig.subplots(2, 3, sharex=True)
     colors = _label_colors([c[0] for c in curves])
@@ -256,8 +259,9 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None, critical_p
         ax.grid(alpha=0.3)
     if critical_q_p is not None:
         axes[0, 0].axhline(critical_q_p, color="k", ls="--", lw=1, label=f"critical q/P = {critical_q_p:.3g}")
-    if critical_phi is not None:
-        axes[0, 2].axhline(critical_phi, color="k", ls="--", lw=1, label=rf"critical $\Phi$ = {critical_phi:.3g}")
+    if critical_packing_fraction is not None:
+        axes[0, 2].axhline(critical_packing_fraction, color="k", ls="--", lw=1,
+                           label=rf"critical $\Phi$ = {critical_packing_fraction:.3g}")
     axes[1, 1].axhline(1.0 / 3.0, color="0.5", ls=":", lw=1, label="isotropic 1/3")
     axes[1, 2].axhline(0.2, color="0.5", ls=":", lw=1, label="isotropic 1/5")
     for ax in axes[1]:

@@ -1,6 +1,6 @@
 """Removal of the trivial modes of the stiffness matrix, and the solve.
 
-The reduced unknowns are ``y`` with ``x = Q y`` (x the full particle-major DOF vector).
+The reduced unknowns are ``y`` with ``x = Q y`` (x the full grain-major DOF vector).
 ``Q`` (ndof, nred) drops, explicitly:
 
 * rattlers (backbone.rattlers: iterative removal of grains with < 2 contacts with

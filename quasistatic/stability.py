@@ -94,7 +94,8 @@ class StabilityResult:
     condition : λ_max / |λ_min| over the non-trivial spectrum (inf if a zero mode remains).
     hyperstaticity : h = N_f − (p N' − n_kin), the dimension of the self-stress space of the
         backbone (N_f force unknowns, n_kin = kinematic zero modes of the prestress-free K).
-    isostaticity : frictionless only: z*, z* − 6, N_c − (3N' − 3).
+    isostaticity : frictionless only: ``coordination_backbone`` z*, ``coordination_backbone_minus_6``
+        z* − 6, ``contact_excess`` N_c − (3N' − 3).
     """
 
     verdict: str
@@ -581,7 +582,8 @@ def stability(
     iso = None
     if frictionless:
         nc = int(back.sum())
-        iso = {"z_star": zstar, "z_star_minus_6": zstar - 6.0, "contact_excess": nc - (3 * n_active - 3)}
+        iso = {"coordination_backbone": zstar, "coordination_backbone_minus_6": zstar - 6.0,
+               "contact_excess": nc - (3 * n_active - 3)}
 
     # 6. contacts that carry (almost) no force
     mean_h = float(np.mean(contacts.overlap))

@@ -9,8 +9,11 @@ of a seed continues from the frictionless assembly stored by A of the same seed.
 
 :func:`analyse` computes, for every packing of every file of a folder, Φ, z*, x0, B, G,
 V_P, V_S (:func:`quasistatic.elasticity.elastic_tensor` with its defaults, as
-``quasistatic moduli``), ⟨n3²⟩, ⟨n3⁴⟩ (:func:`quasistatic.texture.texture`), and per file
-the stability verdict at the lowest pressure and the classification near 10 kPa.
+``quasistatic moduli``, under the names of its JSON: ``packing_fraction``,
+``coordination_backbone``, ``rattler_fraction``, ``bulk_modulus``, ``shear_modulus``,
+``wave_speed_p``, ``wave_speed_s``), ⟨n3²⟩, ⟨n3⁴⟩ (``n2``, ``n4``,
+:func:`quasistatic.texture.texture`), and per file the stability verdict at the lowest
+pressure and the classification near 10 kPa.
 :func:`write_report` turns that into a Markdown report with PNG figures (docs/report.md).
 """
 
@@ -39,6 +42,10 @@ STABILITY_MAX_GRAINS = 5000
 CLASSIFY_PRESSURE = 1e4
 #: Reference pressure (Pa) of the power-law prefactors: V = a (P / P_REF)^b.
 P_REF = 1e4
+#: The quantities of a report row, under the names of ``quasistatic moduli --json``.
+QUANTITIES = ("packing_fraction", "coordination_backbone", "rattler_fraction", "bulk_modulus", "shear_modulus",
+              "wave_speed_p", "wave_speed_s")
+SPEEDS = ("wave_speed_p", "wave_speed_s")
 
 
 def _say(msg: str, quiet: bool) -> None:
@@ -145,7 +152,7 @@ class PowerLaw:
     """Least-squares fit of ln y = ln a + b ln(x / x_ref): y = a (x/x_ref)^b.
 
     ``exponent`` b and ``prefactor`` a with standard errors from the covariance of the fit
-    (residual variance × (XᵀX)⁻¹; NaN when there are no degrees of freedom), ``n`` points.
+    (residual variance × (XᵀX)⁻¹; NaN when there are no degrees of freedom), ``n_points`` points.
     """
 
     exponent: float
@@ -153,7 +160,7 @@ class PowerLaw:
     prefactor: float
     prefactor_err: float
     x_ref: float
-    n: int
+    n_points: int
 
     def __call__(self, x):
         return self.prefactor * (np.asarray(x, float) / self.x_ref) ** self.exponent
@@ -187,7 +194,7 @@ class Sample:
     path: Path
     state: str
     seed: object
-    n: int
+    n_particles: int
     rows: list = field(default_factory=list)
     stability: str = ""
     classification: dict | None = None
@@ -246,23 +253,22 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
             eq = equilibrium_report(st)
             try:
                 res = elastic_tensor(st)
-                row = {"pressure": res.pressure, "phi": res.packing_fraction, "zstar": res.coordination_backbone,
-                       "x0": res.rattler_fraction, "bulk": res.bulk_modulus, "shear": res.shear_modulus,
-                       "vp": res.wave_speed_p, "vs": res.wave_speed_s, "moduli_note": ""}
+                row = {q: getattr(res, q) for q in ("pressure", *QUANTITIES)} | {"moduli_note": ""}
             except StiffnessError as exc:
                 # an unstable or floppy equilibrium has no tangent moduli: say so, go on
                 res = None
-                row = {"pressure": eq.pressure, "phi": pk.packing_fraction, "zstar": st.coordination_backbone,
-                       "x0": eq.rattler_fraction, "bulk": math.nan, "shear": math.nan, "vp": math.nan,
-                       "vs": math.nan, "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
+                row = {"pressure": eq.pressure, "packing_fraction": pk.packing_fraction,
+                       "coordination_backbone": st.coordination_backbone, "rattler_fraction": eq.rattler_fraction,
+                       **dict.fromkeys(QUANTITIES[3:], math.nan),
+                       "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
                 _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
             target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", row["pressure"]))
             s.rows.append({"index": k, "pressure_target": target, **row, "n2": tex.n2, "n4": tex.n4,
                            "force_residual": eq.force_residual})
             results.append(res)
         low = int(np.argmin([r["pressure_target"] for r in s.rows]))
-        if s.n > stability_max:
-            s.stability = f"skipped ({s.n} grains > {stability_max}: the eigenvalue analysis is too costly)"
+        if s.n_particles > stability_max:
+            s.stability = f"skipped ({s.n_particles} grains > {stability_max}: the eigenvalue analysis is too costly)"
         else:
             st = stability(systems[low])
             s.stability = f"{st.verdict} (at {s.rows[low]['pressure_target']:g} Pa; lowest eigenvalue/stiffness {st.margin:.3g})"
@@ -293,11 +299,11 @@ def fits(samples) -> dict:
     with moduli; packings without moduli are left out)."""
     out = {}
     for state in sorted({s.state for s in samples}):
-        rows = [r for s in samples if s.state == state for r in s.rows if math.isfinite(r["vp"])]
+        rows = [r for s in samples if s.state == state for r in s.rows if math.isfinite(r["wave_speed_p"])]
         if len({r["pressure_target"] for r in rows}) < 2:
             continue
         p = [r["pressure"] for r in rows]
-        out[state] = {w: power_law_fit(p, [r[w] for r in rows], P_REF) for w in ("vp", "vs")}
+        out[state] = {w: power_law_fit(p, [r[w] for r in rows], P_REF) for w in SPEEDS}
     return out
 
 
@@ -320,13 +326,14 @@ def plot_study(samples, fit, folder) -> dict:
     for st in states:
         rows = [r for s in samples if s.state == st for r in s.rows]
         p = np.array([r["pressure"] for r in rows])
-        for w, mk, name in (("vp", "o", "V_P"), ("vs", "s", "V_S")):
+        for w, mk, name in (("wave_speed_p", "o", "V_P"), ("wave_speed_s", "s", "V_S")):
             v = np.array([r[w] for r in rows])
-            ax.plot(p, v, mk, color=col[st], mfc="none" if w == "vs" else col[st], label=f"{st} ${name[0]}_{name[2]}$")
+            ax.plot(p, v, mk, color=col[st], mfc="none" if w == "wave_speed_s" else col[st],
+                    label=f"{st} ${name[0]}_{name[2]}$")
             if st in fit:
                 f = fit[st][w]
                 pp = np.geomspace(p.min(), p.max(), 50)
-                ax.plot(pp, f(pp), "-" if w == "vp" else "--", color=col[st], lw=1,
+                ax.plot(pp, f(pp), "-" if w == "wave_speed_p" else "--", color=col[st], lw=1,
                         label=f"  fit: exponent {f.exponent:.3f}")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -336,15 +343,15 @@ def plot_study(samples, fit, folder) -> dict:
     ax.legend(fontsize=7, ncol=2)
     figs["speeds"] = _save(fig, folder / "speeds_vs_pressure.png")
 
-    for key, xname, xlabel in (("zstar", "moduli_vs_zstar.png", "backbone coordination z*"),
-                               ("phi", "moduli_vs_phi.png", "packing fraction Φ")):
+    for key, xname, xlabel in (("coordination_backbone", "moduli_vs_zstar.png", "backbone coordination z*"),
+                               ("packing_fraction", "moduli_vs_phi.png", "packing fraction Φ")):
         fig = _figure(6.0, 4.5)
         ax = fig.add_subplot()
         for st in states:
             rows = [min(s.rows, key=lambda r: r["pressure_target"]) for s in samples if s.state == st]
             x = [r[key] for r in rows]
-            ax.plot(x, [r["bulk"] / 1e6 for r in rows], "o", color=col[st], label=f"{st}: B")
-            ax.plot(x, [r["shear"] / 1e6 for r in rows], "s", color=col[st], mfc="none", label=f"{st}: G")
+            ax.plot(x, [r["bulk_modulus"] / 1e6 for r in rows], "o", color=col[st], label=f"{st}: B")
+            ax.plot(x, [r["shear_modulus"] / 1e6 for r in rows], "s", color=col[st], mfc="none", label=f"{st}: G")
         p0 = min(r["pressure_target"] for s in samples for r in s.rows)
         ax.set_ylim(bottom=0)
         ax.set_xlabel(xlabel)
@@ -356,6 +363,13 @@ def plot_study(samples, fit, folder) -> dict:
 
 
 # ============================================================================== report
+def _quantities(r: dict, moduli: str) -> list[str]:
+    """Φ, z*, x0 (%), B, G (MPa, as ``moduli``), V_P, V_S (m/s), ⟨n3²⟩, ⟨n3⁴⟩ of a row, formatted."""
+    return [f"{r['packing_fraction']:.4f}", f"{r['coordination_backbone']:.3f}", f"{100 * r['rattler_fraction']:.2f}",
+            _f(r["bulk_modulus"], moduli, 1e6), _f(r["shear_modulus"], moduli, 1e6), _f(r["wave_speed_p"], ".1f"),
+            _f(r["wave_speed_s"], ".1f"), f"{r['n2']:.4f}", f"{r['n4']:.4f}"]
+
+
 def _fmt_err(v: float, e: float, digits: int = 3) -> str:
     return f"{v:.{digits}g} ± {e:.2g}" if math.isfinite(e) else f"{v:.{digits}g} (± n/a: no residual degrees of freedom)"
 
@@ -370,9 +384,7 @@ def table_rows(samples) -> list[list[str]]:
     out = []
     for s in samples:
         r = min(s.rows, key=lambda r: r["pressure_target"])
-        out.append([s.state, str(s.seed), str(s.n), f"{r['pressure_target']:g}", f"{r['phi']:.4f}",
-                    f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", _f(r['bulk'], ".3f", 1e6), _f(r['shear'], ".3f", 1e6),
-                    _f(r['vp'], ".1f"), _f(r['vs'], ".1f"), f"{r['n2']:.4f}", f"{r['n4']:.4f}",
+        out.append([s.state, str(s.seed), str(s.n_particles), f"{r['pressure_target']:g}", *_quantities(r, ".3f"),
                     f"{r['force_residual']:.1e}"])
     return out
 
@@ -422,17 +434,16 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
               "standard errors from the covariance of the fit.", ""]
         rows = []
         for st, f in fit.items():
-            for w, name in (("vp", "V_P"), ("vs", "V_S")):
-                rows.append([st, name, str(f[w].n), _fmt_err(f[w].exponent, f[w].exponent_err, 4),
+            for w, name in zip(SPEEDS, ("V_P", "V_S")):
+                rows.append([st, name, str(f[w].n_points), _fmt_err(f[w].exponent, f[w].exponent_err, 4),
                              _fmt_err(f[w].prefactor, f[w].prefactor_err, 4)])
         L += _md_table(["state", "speed", "points", "exponent b", f"prefactor a (m/s at {P_REF:g} Pa)"], rows)
     else:
         L += ["No fit: every state has a single pressure."]
-    L += ["", "## Moduli against z* and Φ", "", f"![moduli against z*]({rel['zstar']})", "",
-          f"![moduli against Φ]({rel['phi']})", "", "## All pressures", ""]
-    rows = [[s.state, str(s.seed), f"{r['pressure_target']:g}", f"{r['pressure']:.5e}", f"{r['phi']:.4f}",
-             f"{r['zstar']:.3f}", f"{100 * r['x0']:.2f}", _f(r['bulk'], ".4g", 1e6), _f(r['shear'], ".4g", 1e6),
-             _f(r['vp'], ".1f"), _f(r['vs'], ".1f"), f"{r['n2']:.4f}", f"{r['n4']:.4f}"] for s in samples for r in s.rows]
+    L += ["", "## Moduli against z* and Φ", "", f"![moduli against z*]({rel['coordination_backbone']})", "",
+          f"![moduli against Φ]({rel['packing_fraction']})", "", "## All pressures", ""]
+    rows = [[s.state, str(s.seed), f"{r['pressure_target']:g}", f"{r['pressure']:.5e}", *_quantities(r, ".4g")]
+            for s in samples for r in s.rows]
     L += _md_table(["state", "seed", "P target (Pa)", "P (Pa)", "Φ", "z*", "x0 (%)", "B (MPa)", "G (MPa)",
                     "V_P (m/s)", "V_S (m/s)", "⟨n3²⟩", "⟨n3⁴⟩"], rows)
     missing = [(s, r) for s in samples for r in s.rows if r["moduli_note"]]
@@ -463,7 +474,7 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
     for s in samples:
         m = s.metadata
         rows.append([s.path.name, s.library_version or "?", str(m.get("state", "?")), str(m.get("seed", "?")),
-                     str(s.n), str(m.get("mu", "?")), str(m.get("made_by", "?")),
+                     str(s.n_particles), str(m.get("mu", "?")), str(m.get("made_by", "?")),
                      str(m.get("path", [r["pressure_target"] for r in s.rows]))])
     L += _md_table(["file", "written by quasistatic", "state", "seed", "N", "μ", "first packing made by", "pressures (Pa)"], rows)
     settings = {json.dumps(s.metadata.get("settings"), sort_keys=True) for s in samples}
@@ -471,7 +482,8 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
     for k, js in enumerate(sorted(settings)):
         who = [s.path.name for s in samples if json.dumps(s.metadata.get("settings"), sort_keys=True) == js]
         L += [f"MD settings of {', '.join(who)}:", "", "```json", json.dumps(json.loads(js), indent=1), "```", ""]
-    data = {"samples": [{"file": s.path.name, "state": s.state, "seed": s.seed, "n": s.n, "rows": s.rows,
+    data = {"samples": [{"file": s.path.name, "state": s.state, "seed": s.seed, "n_particles": s.n_particles,
+                         "rows": s.rows,
                          "stability": s.stability, "classification": s.classification} for s in samples],
             "fits": {st: {w: vars(f[w]) for w in f} for st, f in fit.items()}, "versions": _versions()}
     L += [f"All numbers at full precision: `{out.stem}.json`.", ""]

@@ -33,12 +33,12 @@ def test_moduli_iterative_solver_options(tmp_path, capsys):
     ref = elastic_tensor(load(f))
     capsys.readouterr()
     # CG with multigrid at a residual of 1e-10: the quadratic form is then exact to ~1e-10 or better
-    assert main(["moduli", str(f), "--solver", "cg-amg", "--tolerance", "1e-10", "--json"]) == 0
+    assert main(["moduli", str(f), "--solver", "cg-amg", "--cg-tolerance", "1e-10", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["solver"]["method"].startswith("cg")
     assert d["bulk_modulus"] == pytest.approx(ref.bulk_modulus, rel=1e-9)
-    assert main(["moduli", str(f), "--tolerance", "2"]) == 2
-    assert "--tolerance must lie in (0, 1)" in capsys.readouterr().err
+    assert main(["moduli", str(f), "--cg-tolerance", "2"]) == 2
+    assert "--cg-tolerance must lie in (0, 1)" in capsys.readouterr().err
 
 
 def test_moduli_table_and_info(tmp_path, capsys):

@@ -8,7 +8,7 @@ from quasistatic.io import load
 
 
 def test_demo_small(tmp_path, capsys):
-    assert main(["demo", "--n", "60", "--states", "D", "--out", str(tmp_path), "--quiet"]) == 0
+    assert main(["demo", "--n", "60", "--states", "D", "-o", str(tmp_path), "--quiet"]) == 0
     assert (tmp_path / "report.md").stat().st_size > 0
     out = capsys.readouterr().out
     row = [line for line in out.splitlines() if line.strip().startswith("D ")][0].split()
@@ -21,7 +21,7 @@ def test_demo_small(tmp_path, capsys):
 
 
 def test_demo_c_continues_from_a(tmp_path, capsys):
-    assert main(["demo", "--n", "40", "--states", "A,C", "--out", str(tmp_path), "--quiet", "--no-report"]) == 0
+    assert main(["demo", "--n", "40", "--states", "A,C", "-o", str(tmp_path), "--quiet", "--no-report"]) == 0
     assert "it starts from A's frictionless assembly" in capsys.readouterr().out
     assert load(tmp_path / "state_C.h5").metadata["assembly"].startswith("continued from")
     assert not list(tmp_path.glob(".assembly*"))

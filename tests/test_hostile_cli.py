@@ -25,6 +25,12 @@ LATTICE = ["lattice", "fcc", "--cells", "2", "--diameter", "1e-3", "--overlap", 
 MD = ["--quiet"]
 TRIAXIAL = ["--pressure", "1e5", "--to", "0.01", "--inertia-number", "1e-3", *MD]
 
+def reader(argv: list) -> list:
+    """The file options that every command reading a packing takes (cli._common.add_reader_options),
+    on the LAMMPS dump of ``argv``: a hostile contact-force file, a hostile file as --box."""
+    return [([*argv, "--forces", "{file}"], ".local"), ([*argv, "--box", "{file}"], ".data")]
+
+
 #: How each command takes files and what it writes.
 #:   files:  (argv, suffix[, kinds]) with {file} where a hostile file goes (kinds: which of
 #:           HOSTILE; default all); {good} is a valid packing (the 32-grain fcc lattice),
@@ -35,7 +41,7 @@ TRIAXIAL = ["--pressure", "1e5", "--to", "0.01", "--inertia-number", "1e-3", *MD
 #:           {indir} is the folder holding it.
 INVOCATIONS = {
     "demo": {"files": [],
-             "writes": [(["demo", "--out", "{input}", "--quiet"], "in.h5", "not a folder")]},
+             "writes": [(["demo", "-o", "{input}", "--quiet"], "in.h5", "not a folder")]},
     "lattice": {"files": [],
                 "writes": [([*LATTICE, "-o", "{input}"], "notes.txt", "refusing to overwrite")]},
     "prepare": {"files": [(["prepare", "--n", "20", *MD, "--checkpoint", "{file}", "-o", "{out}"], ".ckpt",
@@ -44,12 +50,14 @@ INVOCATIONS = {
                            (["prepare", "--n", "20", *MD, "--checkpoint", "{input}", "-o", "{out}"], "notes.txt",
                             "refusing to overwrite")]},
     "compress": {"files": [(["compress", "{file}", "--pressures", "1e6", *MD, "-o", "{out}"], ".h5"),
+                           *reader(["compress", "{dump}", "--pressures", "1e6", *MD, "-o", "{out}"]),
                            (["compress", "{good}", "--pressures", "1e6", *MD, "--checkpoint", "{file}", "-o", "{out}"],
                             ".ckpt", ("empty", "binary", "truncated"))],
                  "writes": [(["compress", "{input}", "--pressures", "1e6", *MD, "-o", "{input}"], "in.h5"),
                             (["compress", "{input}", "--pressures", "1e6", *MD, "--checkpoint", "{input}",
                               "-o", "{out}"], "in.h5")]},
     "triaxial": {"files": [(["triaxial", "{file}", *TRIAXIAL, "-o", "{out}"], ".h5"),
+                           *reader(["triaxial", "{dump}", *TRIAXIAL, "-o", "{out}"]),
                            (["triaxial", "{good}", *TRIAXIAL, "--checkpoint", "{file}", "-o", "{out}"], ".ckpt",
                             ("empty", "binary", "truncated"))],
                  "writes": [(["triaxial", "{input}", *TRIAXIAL, "-o", "{input}"], "in.h5"),
@@ -59,19 +67,23 @@ INVOCATIONS = {
                                   (["triaxial-report", "a={file}", "b={good}"], ".h5")],
                         "writes": [(["triaxial-report", "{input}", "--plot", "{input}"], "in.png"),
                                    (["triaxial-report", "{input}", "--dilatancy-plot", "{input}"], "in.png")]},
-    "check-tangent": {"files": [(["check-tangent", "{file}", *MD], ".h5")],
+    "check-tangent": {"files": [(["check-tangent", "{file}", *MD], ".h5"), *reader(["check-tangent", "{dump}", *MD])],
                       "writes": [(["check-tangent", "{input}", *MD, "-o", "{input}"], "in.h5"),
                                  (["check-tangent", "{input}", *MD, "--plot", "{input}"], "in.png")]},
-    "moduli": {"files": [(["moduli", "{file}"], ".h5")], "writes": []},
-    "stability": {"files": [(["stability", "{file}"], ".h5")],
-                  "writes": [(["stability", "{input}", "--save-modes", "{input}"], "in.npz")]},
-    "network": {"files": [(["network", "{file}"], ".h5")],
+    "moduli": {"files": [(["moduli", "{file}"], ".h5"), *reader(["moduli", "{dump}"])], "writes": []},
+    "stability": {"files": [(["stability", "{file}"], ".h5"), *reader(["stability", "{dump}"])],
+                  "writes": [(["stability", "{input}", "--save-modes", "{input}"], "in.npz"),
+                             (["stability", str(DATA / "hm.dump"), "--forces", "{input}", "--save-modes", "{input}"],
+                              "in.npz")]},
+    "network": {"files": [(["network", "{file}"], ".h5"), *reader(["network", "{dump}"])],
                 "writes": [(["network", "{input}", "--graphml", "{input}"], "in.h5"),
                            (["network", "{input}", "--plot", "{input}"], "in.png"),
                            (["network", "{input}", "--slice", "{input}"], "in.png")]},
-    "texture": {"files": [(["texture", "{file}"], ".h5")],
-                "writes": [(["texture", "{input}", "--plot", "{input}"], "in.png")]},
-    "classify": {"files": [(["classify", "{file}"], ".h5"), (["classify", "{good}", "--table", "{file}"], ".json")],
+    "texture": {"files": [(["texture", "{file}"], ".h5"), *reader(["texture", "{dump}"])],
+                "writes": [(["texture", "{input}", "--plot", "{input}"], "in.png"),
+                           (["texture", str(DATA / "hm.dump"), "--box", "{input}", "--plot", "{input}"], "in.png")]},
+    "classify": {"files": [(["classify", "{file}"], ".h5"), (["classify", "{good}", "--table", "{file}"], ".json"),
+                           *reader(["classify", "{dump}"])],
                  "writes": []},
     "study": {"files": [],
               "writes": [(["study", "--n", "20", *MD, "-o", "{input}"], "in.h5", "not a folder")]},
@@ -79,14 +91,11 @@ INVOCATIONS = {
                "writes": [(["report", "{indir}", "--quiet", "-o", "{input}"], "in.h5")]},
     "convert": {"files": [(["convert", "{file}", "-o", "{out}"], ".h5"),
                           (["convert", "{file}", "-o", "{out}"], ".dump"),
-                          (["convert", "{dump}", "--forces", "{file}", "-o", "{out}"], ".local"),
-                          (["convert", "{dump}", "--box", "{file}", "-o", "{out}"], ".data")],
+                          *reader(["convert", "{dump}", "-o", "{out}"])],
                 "writes": [(["convert", "{input}", "-o", "{input}"], "in.h5"),
                            (["convert", "{input}", "-o", "{input}"], "in.dump"),
-                           (["convert", "{input}", "--frame", "0", "-o", "{input}"], "multi.dump")]},
-    "info": {"files": [(["info", "{file}"], ".h5"), (["info", "{file}"], ".xyz"),
-                       (["info", "{dump}", "--forces", "{file}"], ".local"),
-                       (["info", "{dump}", "--box", "{file}"], ".data")],
+                           (["convert", "{input}", "--index", "0", "-o", "{input}"], "multi.dump")]},
+    "info": {"files": [(["info", "{file}"], ".h5"), (["info", "{file}"], ".xyz"), *reader(["info", "{dump}"])],
              "writes": []},
 }
 

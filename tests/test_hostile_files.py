@@ -269,11 +269,11 @@ def test_output_through_a_symlink_or_hard_link_to_the_input(fcc, tmp_path, capsy
 
 
 def test_convert_refuses_to_overwrite_its_multi_frame_dump(tmp_path, capsys):
-    """`convert multi.dump --frame 0 -o multi.dump` would lose the other frames."""
+    """`convert multi.dump --index 0 -o multi.dump` would lose the other frames."""
     dump = tmp_path / "multi.dump"
     shutil.copy(DATA / "hm_compress.dump", dump)
     before = _snapshot(dump)
-    assert main(["convert", str(dump), "--frame", "0", "--radius", "5e-4", "-o", str(dump)]) == 2
+    assert main(["convert", str(dump), "--index", "0", "--radius", "5e-4", "-o", str(dump)]) == 2
     assert "would destroy the input" in _error(capsys, "convert")
     assert _snapshot(dump) == before
 

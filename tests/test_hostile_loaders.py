@@ -203,7 +203,7 @@ CASES = [
          ["info", "{f}"], ("p.xyz", "shorter than every value"), line=218),
     # 7. audit: header fields read but not checked, counts, ids, boxes, options
     Case("frame-and-timestep", lambda t: {"f": copy(t, "hm_compress.dump")},
-         ["info", "{f}", "--frame", "0", "--timestep", "60000"], ("hm_compress.dump", "not both")),
+         ["info", "{f}", "--index", "0", "--timestep", "60000"], ("hm_compress.dump", "not both")),
     Case("timestep-twice", lambda t: {"f": put(t, "twice.dump", sample("hm.dump") + sample("hm.dump"))},
          ["info", "{f}", "--timestep", "750000"], ("twice.dump", "appears in 2 frames", "lines 2, 227"), line=227),
     Case("header-item-twice", lambda t: {"f": put(t, "h2.dump", sample("hm.dump")[:4] + sample("hm.dump")[2:])},
@@ -229,7 +229,7 @@ CASES = [
         "0.5 0.5"] + sample("hm.dump")[7:])},
          ["info", "{f}"], ("z.dump", "yhi must exceed ylo"), line=7),
     Case("dump-frame-without-atoms", lambda t: {"f": put(t, "fa.dump", sample("hm.dump")[:8] + sample("hm.dump"))},
-         ["info", "{f}", "--frame", "0"], ("fa.dump", "inside the header")),
+         ["info", "{f}", "--index", "0"], ("fa.dump", "inside the header")),
     Case("radius-and-diameter-disagree", lambda t: {"f": put(t, "rd.dump", sample("hm.dump")[:8] + [
         sample("hm.dump")[8] + " diameter"] + [r + " " + repr(2 * float(r.split()[2])) for r in sample("hm.dump")[9:12]]
         + [r + " 0.001" for r in sample("hm.dump")[12:]])},
@@ -481,7 +481,7 @@ def test_byte_order_mark_cli_info_and_force_file(tmp_path, capsys):
     loaders.write(src, _hm())
     f = put_bytes(tmp_path, "bom.txt", BOM + src.read_bytes())
     assert main(["info", str(f), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["n"] == 216
+    assert json.loads(capsys.readouterr().out)["n_particles"] == 216
     loc = put_bytes(tmp_path, "bom.local", BOM + (DATA / "hm.local").read_bytes())
     assert len(loaders.read_forces(loc, _hm())) == 481
 

@@ -352,13 +352,13 @@ def test_cli_convert_and_info(tmp_path, capsys):
     assert res["in_equilibrium"] and res["force_residual"] < RELAXED
     assert main(["info", str(out), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["n"] == 216 and s["forces_from"] == "file" and s["in_equilibrium"]
+    assert s["n_particles"] == 216 and s["forces_from"] == "file" and s["in_equilibrium"]
     assert s["equilibrium"]["force_residual"] == pytest.approx(res["force_residual"], rel=1e-9, abs=1e-15)
-    assert 0 < s["rattler_fraction"] < 0.5 and s["z_backbone"] > s["z"]
+    assert 0 < s["rattler_fraction"] < 0.5 and s["coordination_backbone"] > s["coordination"]
 
 
 def test_cli_info_flags_unrelaxed_and_accepts_options(tmp_path, capsys):
-    rc = main(["info", str(DATA / "hm_compress.dump"), "--frame", "1", "--forces", str(DATA / "hm_compress.local"),
+    rc = main(["info", str(DATA / "hm_compress.dump"), "--index", "1", "--forces", str(DATA / "hm_compress.local"),
                "--json"])
     s = json.loads(capsys.readouterr().out)
     assert rc == 0 and not s["in_equilibrium"] and s["metadata"]["source"]["frame"] == 1
@@ -369,7 +369,7 @@ def test_cli_info_flags_unrelaxed_and_accepts_options(tmp_path, capsys):
     assert main(["info", str(path), "--box", "1e-2", "1.1e-2", "0.9e-2", "--law", "linear:kn=1e3,kt=0,mu=0",
                  "--density", "1000", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["law"]["name"] == "linear" and s["density"] == 1000.0 and s["n"] == 30
+    assert s["law"]["name"] == "linear" and s["density"] == 1000.0 and s["n_particles"] == 30
 
 
 def test_cli_liggghts_with_the_cell_of_the_data_file(capsys):

@@ -50,7 +50,7 @@ def _check_state(p, state):
     assert md["residuals"]["force"] == pytest.approx(rep.force_residual, rel=1e-6, abs=1e-12)
     s = p.box.fractional(p.positions)
     assert s.min() >= -0.5 and s.max() < 1.5
-    assert 0.5 < md["phi"] < 0.66 and 3.5 < md["zstar"] < 7
+    assert 0.5 < md["packing_fraction"] < 0.66 and 3.5 < md["coordination_backbone"] < 7
 
 
 def test_deterministic_for_a_seed(state_d):
@@ -161,14 +161,14 @@ def test_cli_prepare_and_compress(tmp_path, capsys):
     p = io.load(out)
     assert abs(equilibrium_report(p).pressure / 1e6 - 1) < 1e-4
     log = io.load_log(out)
-    assert len(log["phi"]) > 3 and np.all(np.diff(log["step"]) >= 0)
+    assert len(log["packing_fraction"]) > 3 and np.all(np.diff(log["step"]) >= 0)
     assert not (tmp_path / "d.h5.ckpt").exists()
     path = tmp_path / "path.h5"
     assert main(["compress", str(out), "--pressures", "1e7", "--quiet", "-o", str(path)]) == 0
     states, labels = io.load_series(path)
     assert labels == ["1e+07"] and len(states) == 1
     assert io.load(path).packing_fraction == states[-1].packing_fraction
-    assert "phi" in capsys.readouterr().out
+    assert "Phi" in capsys.readouterr().out
     assert main(["compress", str(out), "--pressures", "1e7,x", "-o", str(path)]) == 2
     assert "expected comma-separated" in capsys.readouterr().err
 

@@ -44,14 +44,14 @@ def test_state_in_range(states, state, seed):
     assert equilibrium_report(p).is_equilibrium(1e-4)
     (pr, zr) = RANGES[state]
     if pr is not None:
-        assert pr[0] <= p.metadata["phi"] <= pr[1]
-    assert zr[0] <= p.metadata["zstar"] <= zr[1]
+        assert pr[0] <= p.metadata["packing_fraction"] <= pr[1]
+    assert zr[0] <= p.metadata["coordination_backbone"] <= zr[1]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_state_contrasts(states, seed):
     a, b, c, d = (states[(s, seed)].metadata for s in "ABCD")
-    assert c["phi"] >= d["phi"] + 0.015  # C as dense as A, much denser than D
-    assert a["zstar"] >= c["zstar"] + 1.0  # and as poorly coordinated as D
-    assert d["phi"] < b["phi"] < a["phi"] + 1e-3
+    assert c["packing_fraction"] >= d["packing_fraction"] + 0.015  # C as dense as A, much denser than D
+    assert a["coordination_backbone"] >= c["coordination_backbone"] + 1.0  # and as poorly coordinated as D
+    assert d["packing_fraction"] < b["packing_fraction"] < a["packing_fraction"] + 1e-3

@@ -111,11 +111,12 @@ def test_fcc_graph_counts(m):
         assert nx.Graph(g).number_of_edges() == 6
         assert {len(g[0][1])} == {4}
     s = network_summary(p, graph=g)
-    assert (s.z, s.z_star, s.x0, s.n_rattlers) == (12.0, 12.0, 0.0, 0)
+    assert (s.coordination, s.coordination_backbone, s.rattler_fraction, s.n_rattlers) == (12.0, 12.0, 0.0, 0)
     assert s.n_components == 1 and s.components[0].wrapping_dimension == 3
     assert s.count_histogram_all[12] == p.n and s.count_histogram_all.sum() == p.n
     # equal forces up to rounding are all weak
-    assert s.strong_fraction == 0.0 and s.z_weak == 12.0 and s.max_force_ratio == pytest.approx(1.0, abs=1e-9)
+    assert s.strong_fraction == 0.0 and s.coordination_weak == 12.0
+    assert s.max_force_ratio == pytest.approx(1.0, abs=1e-9)
 
 
 def test_graph_attributes_match_contacts():
@@ -156,15 +157,15 @@ def test_counts_agree_with_brute_force(case):
         per_grain[i] += 1
         per_grain[j] += 1
     s = network_summary(p)
-    assert s.n_contacts == len(brute) and s.z == pytest.approx(2 * len(brute) / p.n, rel=1e-15)
+    assert s.n_contacts == len(brute) and s.coordination == pytest.approx(2 * len(brute) / p.n, rel=1e-15)
     assert s.count_histogram_all.tolist() == np.bincount(per_grain).tolist()
     for need, fr in ((2, False), (4, True)):
         ratt = brute_force_rattlers(brute, p.n, need)
         s = network_summary(p, frictionless=fr)
-        assert s.n_rattlers == len(ratt) and s.x0 == len(ratt) / p.n
+        assert s.n_rattlers == len(ratt) and s.rattler_fraction == len(ratt) / p.n
         live = [(i, j) for i, j, _ in brute if i not in ratt and j not in ratt]
         zstar = 2 * len(live) / (p.n - len(ratt)) if len(ratt) < p.n else 0.0
-        assert s.z_star == pytest.approx(zstar, rel=1e-15)
+        assert s.coordination_backbone == pytest.approx(zstar, rel=1e-15)
         assert s.n_backbone_contacts == len(live)
         bb_counts = np.zeros(p.n, int)
         for i, j in live:
@@ -174,7 +175,7 @@ def test_counts_agree_with_brute_force(case):
         hist = np.bincount(bb_counts[active], minlength=len(s.count_values)) if active else np.zeros(len(s.count_values))
         assert s.count_histogram_backbone.tolist() == hist.tolist()
         if s.n_backbone_contacts:
-            assert s.z_strong + s.z_weak == pytest.approx(s.z_star, rel=1e-12)
+            assert s.coordination_strong + s.coordination_weak == pytest.approx(s.coordination_backbone, rel=1e-12)
 
 
 # ----------------------------------------------------------------------------- rattlers
@@ -186,11 +187,11 @@ def test_rattler_removal_is_iterative():
     ratt = rattlers(c, p.n, frictionless=False)
     assert np.nonzero(ratt)[0].tolist() == [8, 9, 10]  # the whole tail, one after another
     s = network_summary(p)
-    assert (s.n_rattlers, s.n_backbone_grains, s.z_star) == (3, 8, 2.0)
+    assert (s.n_rattlers, s.n_backbone_grains, s.coordination_backbone) == (3, 8, 2.0)
     assert s.n_components == 1 and s.components[0].size == 8 and s.components[0].wrapping_dimension == 0
     # without friction (4 contacts needed) everything goes: no backbone, no force statistics
     s0 = network_summary(p, frictionless=True)
-    assert (s0.n_rattlers, s0.x0, s0.z_star, s0.n_components) == (p.n, 1.0, 0.0, 0)
+    assert (s0.n_rattlers, s0.rattler_fraction, s0.coordination_backbone, s0.n_components) == (p.n, 1.0, 0.0, 0)
     assert s0.mean_normal_force is None and s0.force_density is None and s0.count_histogram_backbone.sum() == 0
     assert dict((r[0], r[1]) for r in s0.rows())["<F_N>"] == "—"
     with pytest.raises(InputError, match="graph"):
@@ -241,7 +242,7 @@ def test_rattlers_idempotent_and_order_independent():
     q = Packing(p.positions[perm], p.radii[perm], p.box, p.material)
     ratt_q = rattlers(find_contacts(q), q.n, False)
     assert np.array_equal(ratt_q, ratt[perm])
-    assert network_summary(q).z_star == network_summary(p).z_star
+    assert network_summary(q).coordination_backbone == network_summary(p).coordination_backbone
 
 
 # ----------------------------------------------------------------------------- components
@@ -312,7 +313,7 @@ def test_empty_contact_set_is_an_error():
     assert "NetworkSummary(" in repr(s) and "z*=2.0000" in repr(s)
     json.dumps(s.to_dict())
     with pytest.raises(AttributeError):
-        s.z = 0.0
+        s.coordination = 0.0
     with pytest.raises(ValueError):
         s.count_histogram_all[0] = 1
 
@@ -323,11 +324,12 @@ def test_cli_network(tmp_path, capsys):
     graph = tmp_path / "g.graphml"
     assert main(["network", str(f), "--json", "--graphml", str(graph)]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["n_grains"] == 80 and d["n_contacts"] == read_graphml(graph).number_of_edges()
+    assert d["n_particles"] == 80 and d["n_contacts"] == read_graphml(graph).number_of_edges()
     png, sl = tmp_path / "f.png", tmp_path / "s.png"
     assert main(["network", str(f), "--plot", str(png), "--slice", str(sl), "--slice-axis", "2"]) == 0
     out = capsys.readouterr().out
-    assert "z*" in out and f"{d['z_star']:.4f}" in out and png.stat().st_size > 1000 and sl.stat().st_size > 1000
+    assert "z*" in out and f"{d['coordination_backbone']:.4f}" in out
+    assert png.stat().st_size > 1000 and sl.stat().st_size > 1000
     assert main(["network", str(f), "--json", "--law", "linear:kn=1e4,kt=0,mu=0"]) == 0
     d0 = json.loads(capsys.readouterr().out)
     assert d0["frictionless"] is True and d0["min_contacts"] == 4 and d0["n_rattlers"] >= d["n_rattlers"]

@@ -186,7 +186,7 @@ def test_simple_cubic_frictionless_floppy_lines():
     assert np.linalg.matrix_rank(modes, tol=1e-8) == 3 * n * n - 3
     assert set(r.floppy_grains) == set(range(p.n))
     # isostaticity counting: z* = 6, N_c − (3N' − 3) = 3, h = 3 + floppy (one self-stress per line)
-    assert r.isostaticity["z_star_minus_6"] == pytest.approx(0.0, abs=1e-12)
+    assert r.isostaticity["coordination_backbone_minus_6"] == pytest.approx(0.0, abs=1e-12)
     assert r.isostaticity["contact_excess"] == 3
     assert r.hyperstaticity == 3 + r.zero_modes["floppy"] == 3 * n * n
 

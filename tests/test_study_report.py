@@ -66,10 +66,9 @@ def test_report_numbers_match_moduli_json(study, capsys):
             capsys.readouterr()
             assert main(["moduli", str(study / s["file"]), "--json", "--index", str(row["index"])]) == 0
             m = json.loads(capsys.readouterr().out)
-            for ours, theirs in (("phi", "packing_fraction"), ("zstar", "coordination_backbone"),
-                                 ("x0", "rattler_fraction"), ("bulk", "bulk_modulus"), ("shear", "shear_modulus"),
-                                 ("vp", "wave_speed_p"), ("vs", "wave_speed_s"), ("pressure", "pressure")):
-                assert row[ours] == pytest.approx(m[theirs], rel=1e-12, abs=0), (s["file"], ours)
+            for name in ("packing_fraction", "coordination_backbone", "rattler_fraction", "bulk_modulus",
+                         "shear_modulus", "wave_speed_p", "wave_speed_s", "pressure"):
+                assert row[name] == pytest.approx(m[name], rel=1e-12, abs=0), (s["file"], name)
             checked += 1
     assert checked == 4
 
@@ -104,7 +103,7 @@ def test_report_goes_on_past_a_packing_without_moduli(study, tmp_path):
     assert "not classified: no packing of the file has moduli" in text
     data = json.loads((d / "report.json").read_text())
     x = [s for s in data["samples"] if s["file"] == "X_sc.h5"][0]
-    assert x["rows"][0]["bulk"] is None and x["rows"][0]["zstar"] == pytest.approx(6.0)
+    assert x["rows"][0]["bulk_modulus"] is None and x["rows"][0]["coordination_backbone"] == pytest.approx(6.0)
     # the other samples' numbers are unchanged
     assert _table(text)["A"] == _table((study / "report.md").read_text(encoding="utf-8"))["A"]
 
@@ -113,7 +112,7 @@ def test_power_law_fit_exact_and_errors():
     p = np.geomspace(1e4, 1e8, 5)
     f = power_law_fit(p, 123.4 * (p / 1e4) ** 0.2345, x_ref=1e4)
     assert abs(f.exponent - 0.2345) < 1e-12 and f.prefactor == pytest.approx(123.4, rel=1e-12)
-    assert f.exponent_err < 1e-12 and f.n == 5
+    assert f.exponent_err < 1e-12 and f.n_points == 5
     rng = np.random.default_rng(0)
     g = power_law_fit(p, 100 * p ** 0.25 * np.exp(0.01 * rng.normal(size=5)))
     assert 0 < g.exponent_err < 0.01 and g.prefactor_err > 0

@@ -134,11 +134,11 @@ def test_histogram_sums_to_coordination():
     assert s.n_rattlers > 0  # so that z* ≠ z and the choice matters
     tb = texture(p, c, bins=7)
     ta = texture(p, c, bins=7, which="all")
-    assert tb.coordination == s.z_star and ta.coordination == s.z
-    assert tb.histogram.sum() == pytest.approx(s.z_star, rel=1e-14)
-    assert ta.histogram.sum() == pytest.approx(s.z, rel=1e-14)
+    assert tb.coordination == s.coordination_backbone and ta.coordination == s.coordination
+    assert tb.histogram.sum() == pytest.approx(s.coordination_backbone, rel=1e-14)
+    assert ta.histogram.sum() == pytest.approx(s.coordination, rel=1e-14)
     assert tb.n_contacts == s.n_backbone_contacts and ta.n_contacts == s.n_contacts
-    assert tb.expected_histogram().sum() == pytest.approx(s.z_star, rel=1e-12)
+    assert tb.expected_histogram().sum() == pytest.approx(s.coordination_backbone, rel=1e-12)
 
 
 # ----------------------------------------------------------------------------- rotation

@@ -75,8 +75,9 @@ def test_friction_angle_and_summary_on_a_known_curve():
     ea = np.linspace(0, 0.4, 2001)
     qp = 1.04 + 0.4 * np.exp(-((ea - 0.05) / 0.02) ** 2)  # peak 1.44 at 0.05, plateau 1.04
     rec = {"kind": np.full(ea.size, LOADING), "step": np.arange(ea.size), "eps_a": ea, "q_p": qp,
-           "eps_v": -0.5 * ea, "phi": np.full(ea.size, 0.6), "zstar": np.full(ea.size, 4.2),
-           "n3_2": np.full(ea.size, 0.36), "n3_4": np.full(ea.size, 0.22), "s1_p": np.ones(ea.size),
+           "eps_v": -0.5 * ea, "packing_fraction": np.full(ea.size, 0.6),
+           "coordination_backbone": np.full(ea.size, 4.2),
+           "n2": np.full(ea.size, 0.36), "n4": np.full(ea.size, 0.22), "s1_p": np.ones(ea.size),
            "s2_p": np.ones(ea.size)}
     sm = triaxial_summary(rec)
     assert sm["eps_peak"] == pytest.approx(0.05, abs=1e-3)
@@ -85,16 +86,17 @@ def test_friction_angle_and_summary_on_a_known_curve():
     r = 0.005 / 0.02
     assert sm["q_peak_p"] == pytest.approx(1.04 + 0.4 * (1 - r**2 / 3 + r**4 / 10), abs=2e-4)
     assert sm["critical"]["q_p"] == pytest.approx(1.04, abs=1e-9)
-    assert sm["critical"]["phi_deg"] == pytest.approx(20.0, abs=0.01)
+    assert sm["critical"]["friction_angle_critical_deg"] == pytest.approx(20.0, abs=0.01)
     assert sm["critical"]["dilatancy"] == pytest.approx(0.5, rel=1e-9)
     assert sm["lateral"]["rms"] == 0
     # a constant plateau: no noise, no standard error
     assert sm["critical"]["q_smooth_std"] == pytest.approx(0, abs=1e-12) and math.isnan(sm["critical"]["q_p_sem"])
     # the densest state and the window given by its start
     phi = 0.6 + 0.01 * np.exp(-((ea - 0.1) / 0.05) ** 2)
-    sm2 = triaxial_summary({**rec, "phi": phi}, critical_from=0.25)
-    assert sm2["eps_phi_max"] == pytest.approx(0.1, abs=2e-4) and sm2["phi_max"] == pytest.approx(0.61, abs=1e-9)
-    assert sm2["phi_at_peak"] == pytest.approx(phi[np.argmin(abs(ea - sm2["eps_peak"]))])
+    sm2 = triaxial_summary({**rec, "packing_fraction": phi}, critical_from=0.25)
+    assert sm2["eps_packing_fraction_max"] == pytest.approx(0.1, abs=2e-4)
+    assert sm2["packing_fraction_max"] == pytest.approx(0.61, abs=1e-9)
+    assert sm2["packing_fraction_at_peak"] == pytest.approx(phi[np.argmin(abs(ea - sm2["eps_peak"]))])
     assert sm2["critical"]["window"][0] == pytest.approx(0.25, abs=2e-4)
     assert "critical" not in triaxial_summary(rec, critical_from=0.5)
 
@@ -168,9 +170,9 @@ def test_record_columns(test_run):
     n = len(rec["step"])
     assert all(len(rec[k]) == n for k in FIELDS)
     rows = test_run.loading()
-    for k in ("eps_a", "q_p", "eps_v", "phi", "zstar", "n3_2", "n3_4"):
+    for k in ("eps_a", "q_p", "eps_v", "packing_fraction", "coordination_backbone", "n2", "n4"):
         assert np.all(np.isfinite(rows[k])), k
-    assert np.all((rows["n3_2"] > 0) & (rows["n3_2"] < 1) & (rows["n3_4"] < rows["n3_2"]))
+    assert np.all((rows["n2"] > 0) & (rows["n2"] < 1) & (rows["n4"] < rows["n2"]))
     # strain bookkeeping: ε_v = 1 − (1−ε1)(1−ε2)(1−ε3) (rectangular cell: V = H11 H22 H33)
     ev = 1 - (1 - rows["eps_1"]) * (1 - rows["eps_2"]) * (1 - rows["eps_a"])
     np.testing.assert_allclose(rows["eps_v"], ev, rtol=0, atol=1e-13)
@@ -207,7 +209,7 @@ def test_loading_path_does_not_depend_on_the_saved_states(sample, test_run):
     without saved states."""
     plain = triaxial_compression(sample, P, to=0.02, inertia_number=I_RATE, progress=False)
     a, b = test_run.loading(), plain.loading()
-    for k in ("step", "eps_a", "q_p", "eps_v", "s1_p", "n3_2"):
+    for k in ("step", "eps_a", "q_p", "eps_v", "s1_p", "n2"):
         np.testing.assert_array_equal(a[k], b[k])
     assert len(plain.states) == 2
 
@@ -259,7 +261,7 @@ def test_test_from_another_pressure_compacts_first(tmp_path, sample):
         triaxial_compression(half, P, **{**kw, "progress": interrupting_progress(int(comp.sum()) // 2)},
                              checkpoint=ckpt, checkpoint_interval=0.0)
     again = triaxial_compression(half, P, **kw, checkpoint=ckpt)
-    for k in ("step", "phase", "kind", "eps_a", "q_p", "phi"):
+    for k in ("step", "phase", "kind", "eps_a", "q_p", "packing_fraction"):
         np.testing.assert_array_equal(again.record[k], rec[k])
 
 
@@ -304,7 +306,7 @@ def test_cli_triaxial(tmp_path, sample_file, capsys):
     states, labels = io.load_series(out)
     assert len(states) == 3 and labels[0] == "0"
     log = io.load_log(out)
-    assert {"eps_a", "q_p", "eps_v", "n3_2", "n3_4", "zstar", "phi"} <= set(log)
+    assert {"eps_a", "q_p", "eps_v", "n2", "n4", "coordination_backbone", "packing_fraction"} <= set(log)
     res = io.load_results(out)
     assert len(res["moduli"]["C33"]) == 3 and res["triaxial"]["pressure"] == 1e5
     assert not (tmp_path / "tri.h5.ckpt").exists()
@@ -341,7 +343,7 @@ def test_pictures(tmp_path, test_run):
     from quasistatic.texture import texture
 
     assert _is_png(plot_triaxial([("D1", test_run.record), ("D2", test_run.record)], tmp_path / "t.png",
-                                 critical_q_p=1.04, critical_phi=0.596))
+                                 critical_q_p=1.04, critical_packing_fraction=0.596))
     q_before = test_run.record["q_p"].copy()
     assert _is_png(plot_triaxial([("D1", test_run.record)], tmp_path / "s.png", smooth=0.01))
     assert np.array_equal(test_run.record["q_p"], q_before)  # smoothing draws a copy, the record stays
@@ -424,12 +426,12 @@ def test_validation_dense_peaks_and_all_reach_the_same_critical_state(validation
     groups = {}
     for k, (sm, qmax, qc, s) in validation.items():
         cs = sm["critical"]
-        assert abs(cs["phi_deg"] - 20.0) <= 2.5, (k, cs)
-        assert abs(cs["solid_fraction"] - 0.596) <= 0.006, (k, cs)
+        assert abs(cs["friction_angle_critical_deg"] - 20.0) <= 2.5, (k, cs)
+        assert abs(cs["packing_fraction"] - 0.596) <= 0.006, (k, cs)
         if k.startswith("A"):
             assert qmax > qc + 10 * s, (k, qmax, qc, s)
-            assert sm["ev_final"] < sm["ev_max"] - 0.02, (k, sm)  # dilates after a small contraction
-        groups.setdefault(k[0], []).append((cs["q_p"], cs["solid_fraction"]))
+            assert sm["eps_v_final"] < sm["eps_v_max"] - 0.02, (k, sm)  # dilates after a small contraction
+        groups.setdefault(k[0], []).append((cs["q_p"], cs["packing_fraction"]))
     assert "A" in groups and "D" in groups, sorted(validation)
     means = np.array([np.mean(v, axis=0) for v in groups.values()])
     assert np.ptp(means[:, 0]) <= 0.1 and np.ptp(means[:, 1]) <= 0.005, groups

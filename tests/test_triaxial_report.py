@@ -24,8 +24,9 @@ def record(amplitude: float, scale: float, phi0: float, end: float = 0.6) -> dic
     d = (amplitude / scale) / np.cosh(e / scale) ** 2
     n = e.size
     return {"kind": np.full(n, LOADING), "step": np.arange(n), "eps_a": e, "eps_v": ev, "q_p": M + K * d,
-            "phi": phi0 / (1 - ev), "s1_p": np.ones(n), "s2_p": np.ones(n), "zstar": np.full(n, 4.7),
-            "n3_2": np.full(n, 0.4), "n3_4": np.full(n, 0.25)}
+            "packing_fraction": phi0 / (1 - ev), "s1_p": np.ones(n), "s2_p": np.ones(n),
+            "coordination_backbone": np.full(n, 4.7),
+            "n2": np.full(n, 0.4), "n4": np.full(n, 0.25)}
 
 
 def records():
@@ -38,11 +39,11 @@ def test_compare_recovers_peak_critical_state_groups_and_the_relation():
     s = res["samples"]
     # dense: the maximum sits at the start (d largest), q/P = M + k a/b at eps 0.005 (smoothing 0.01)
     assert s["A1"]["q_peak_p"] == pytest.approx(M + K * 0.06 / 0.08, rel=1e-3)
-    assert s["A1"]["phi_initial"] == 0.637 and s["D2"]["eps_a_max"] == pytest.approx(0.4)
+    assert s["A1"]["packing_fraction_initial"] == 0.637 and s["D2"]["eps_a_max"] == pytest.approx(0.4)
     for k, v in s.items():  # critical window: d < 1e-4 at eps >= 0.3 for these scales, so q/P = M to 1e-4
         assert v["critical"]["q_p"] == pytest.approx(M, abs=K * 0.06 / 0.08 * 4 * np.exp(-2 * 0.3 / 0.08) + 1e-12)
-    assert res["groups"]["A"]["n"] == 2 and res["groups"]["D"]["n"] == 2
-    assert res["groups"]["A"]["phi_initial"] == pytest.approx([0.6365, np.std([0.637, 0.636], ddof=1)])
+    assert res["groups"]["A"]["n_tests"] == 2 and res["groups"]["D"]["n_tests"] == 2
+    assert res["groups"]["A"]["packing_fraction_initial"] == pytest.approx([0.6365, np.std([0.637, 0.636], ddof=1)])
     sd = res["stress_dilatancy"]
     assert sd["calibrated_on"] == ["A1", "A2"]
     assert sd["m"] == pytest.approx(M, abs=2e-3) and sd["k"] == pytest.approx(K, rel=1e-2)

@@ -1,46 +1,169 @@
-"""Helpers shared by the subcommands: reading packings, printing tables and JSON."""
+"""Helpers shared by the subcommands: options, reading packings, printing tables and JSON."""
 
 from __future__ import annotations
 
+import argparse
+import copy
 import math
 import sys
+import warnings
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import is_quasistatic_file, load, strict_dumps
+from ..io import strict_dumps
 from ..laws import parse_law
 from ..packing import Packing
 
 
-def read_any(path, *, fmt: str | None = None, index: int | None = None, **options) -> Packing:
-    """A packing from a quasistatic HDF5 file, or from any format the loaders read."""
-    path = Path(path)
-    if not path.exists():
+#: The release that removes the deprecated spellings of options.
+DEPRECATED_UNTIL = "the next release"
+
+
+class StoreAction(argparse.Action):
+    """``store``, with some option strings kept as former spellings (``deprecated``): given
+    one, the command says once on stderr which spelling replaces it.  The former spellings
+    are left out of the help (:class:`HelpFormatter`) and of docs/cli.md."""
+
+    def __init__(self, option_strings, dest, deprecated=(), **kwargs):
+        super().__init__(option_strings, dest, **kwargs)
+        self.deprecated = tuple(deprecated)
+        bad = [o for o in self.deprecated if o not in option_strings or o == option_strings[0]]
+        if bad:  # pragma: no cover - a mistake in a parser definition
+            raise ValueError(f"deprecated spellings {bad} must be later option strings of {option_strings}")
+
+    @property
+    def current(self) -> str:
+        """The option strings of today, e.g. "-o/--output"."""
+        return "/".join(o for o in self.option_strings if o not in self.deprecated)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if option_string in self.deprecated:
+            told = parser.__dict__.setdefault("_deprecations_told", set())
+            if option_string not in told:
+                told.add(option_string)
+                print(f"{parser.prog}: warning: {option_string} is deprecated and will be removed in "
+                      f"{DEPRECATED_UNTIL}; use {self.current}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help without the deprecated spellings of :class:`StoreAction` options."""
+
+    def _format_action_invocation(self, action):
+        old = getattr(action, "deprecated", ())
+        if old:
+            action = copy.copy(action)
+            action.option_strings = [o for o in action.option_strings if o not in old]
+        return super()._format_action_invocation(action)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """The parser of the command and of its subcommands: :class:`HelpFormatter` by default."""
+
+    def __init__(self, *args, formatter_class=HelpFormatter, **kwargs):
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+
+
+def add_output_option(parser, *, deprecated=(), **kwargs) -> None:
+    """``-o/--output`` (with ``kwargs`` of add_argument), ``deprecated`` its former spellings."""
+    parser.add_argument("-o", "--output", *deprecated, action=StoreAction, deprecated=deprecated, **kwargs)
+
+
+def add_packing_arguments(parser, *, metavar: str = "FILE",
+                          help: str = "packing file (quasistatic HDF5 or any format of docs/loaders.md)",
+                          former_index: tuple = ()) -> None:
+    """FILE and the reader options: how every command that reads a packing names it
+    (``former_index``: former spellings of its --index, e.g. ("--frame",))."""
+    parser.add_argument("file", metavar=metavar, help=help)
+    add_reader_options(parser, former_index)
+
+
+def add_reader_options(p, former_index: tuple = ()) -> None:
+    """How to read a packing FILE: the same options for every command that reads one."""
+    p.add_argument("--format", default=None, help="input format (default: detected); see docs/loaders.md")
+    p.add_argument("--units", default=None,
+                   help="unit system of the file: si (default), cgs, micro, nano; or m, mm, cm, um")
+    p.add_argument("--box", nargs="+", default=None, metavar="L",
+                   help="cell for files without one: L, or Lx Ly Lz, or ax ay az bx by bz cx cy cz (file units); "
+                        "for a LAMMPS/LIGGGHTS dump, a file whose cell replaces the dump's low-precision one")
+    add_law_option(p, "the law stored in a quasistatic file, else glass hertz-mindlin:E=70e9,nu=0.3,mu=0.3")
+    p.add_argument("--density", type=float, default=None, metavar="RHO",
+                   help="solid density, kg/m3 (default: from the file, else 2500)")
+    p.add_argument("--index", *former_index, dest="index", type=int, default=None, metavar="K", action=StoreAction,
+                   deprecated=former_index,
+                   help="state K of the file: of a quasistatic file's series (default: its /packing), or frame K of "
+                        "a multi-frame file (default: the last); negative from the end")
+    p.add_argument("--timestep", type=int, default=None, help="LAMMPS dump: the frame of this timestep")
+    p.add_argument("--radius", type=float, default=None,
+                   help="LAMMPS dump without radius/diameter column: grain radius (file units)")
+    p.add_argument("--forces", default=None, metavar="FILE",
+                   help="contact forces: LAMMPS dump local of pair forces, or YADE interactions export (without "
+                        "them a frictional packing carries no tangential forces)")
+    p.add_argument("--forces-format", default=None, help="format of --forces (default: detected)")
+    p.add_argument("--columns", default=None, metavar="ROLES",
+                   help="LAMMPS local dump: meaning of each column, e.g. id1,id2,fn,ftx,fty,ftz,dx,dy,dz "
+                        "(skip for unused)")
+    p.add_argument("--force-on", type=int, choices=(1, 2), default=None,
+                   help="LAMMPS local dump: the force columns act on atom 1 (due to 2, LAMMPS and LIGGGHTS; "
+                        "default) or on atom 2")
+
+
+def read_packing(args) -> Packing:
+    """The packing named by :func:`add_packing_arguments`: ``args.file`` read with the
+    options of :func:`add_reader_options`."""
+    import loaders
+
+    path = args.file
+    if not Path(path).exists():
         raise InputError(f"{path}: no such file")
-    if fmt in (None, "quasistatic", "h5") and is_quasistatic_file(path):
-        return load(path, index)
-    try:
-        import loaders
-    except ImportError:  # pragma: no cover - loaders ship with the package
-        return load(path, index)
-    return loaders.read(path, format=fmt, **options)
-
-
-def add_packing_arguments(parser, *, law: bool = True) -> None:
-    """FILE, --index (and --law): how every analysis command names its packing."""
-    parser.add_argument("file", metavar="FILE", help="packing file (quasistatic HDF5 or any format the loaders read)")
-    parser.add_argument("--index", type=int, default=None,
-                        help="state INDEX of the file's series, e.g. a compression path (default: /packing)")
-    if law:
-        add_law_option(parser)
-
-
-def packing_from_args(args) -> Packing:
-    """The packing named by :func:`add_packing_arguments`, with the --law override applied."""
-    packing = read_any(args.file, index=args.index)
-    if getattr(args, "law", None) is not None:
-        packing = packing.with_material(packing.material.with_law(args.law))
+    box = args.box
+    if box is not None:
+        if len(box) == 1 and Path(box[0]).is_file():
+            box = box[0]
+        else:
+            try:
+                box = [float(v) for v in box]
+            except ValueError:
+                raise InputError(f"--box {' '.join(box)}: expected 1, 3 or 9 numbers, or a file") from None
+    opts = {"units": args.units, "box": box, "law": args.law, "density": args.density, "frame": args.index,
+            "timestep": args.timestep, "radius": args.radius}
+    fopts = {"columns": args.columns, "force_on": args.force_on}
+    fopts = {k: v for k, v in fopts.items() if v is not None}
+    if args.forces is None and (fopts or args.forces_format is not None):
+        given = [f"--{k.replace('_', '-')}" for k in fopts] + (["--forces-format"] if args.forces_format else [])
+        raise InputError(f"{', '.join(given)}: options of a --forces file, but no --forces was given")
+    fmt = args.format
+    if fmt in (None, "quasistatic", "h5"):
+        name = loaders.detect(path) if fmt is None else "quasistatic"
+        if name == "quasistatic":
+            opts["index"] = opts.pop("frame")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", loaders.LoaderWarning)
+        packing = loaders.read(path, fmt, forces=args.forces, forces_format=args.forces_format,
+                               forces_options=fopts, **opts)
+    for w in caught:  # the loaders' warnings as one line each; others as Python shows them
+        if issubclass(w.category, loaders.LoaderWarning):
+            print(f"quasistatic {getattr(args, 'command', 'info')}: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return packing
+
+
+def input_files(args) -> list:
+    """The files a packing command reads (FILE, --forces, --box naming a file): no output may be one."""
+    box = args.box[0] if getattr(args, "box", None) and len(args.box) == 1 else None
+    return [f for f in (args.file, getattr(args, "forces", None), box) if f is not None]
+
+
+def missing_forces_hint(packing: Packing) -> str:
+    """Why a frictional packing read without its contact forces is out of balance, and what
+    to do: a sentence ending in a space, or "" for a packing that has them or needs none."""
+    from ..laws import is_frictionless
+
+    if packing.contact_forces is not None or is_frictionless(packing.material.law):
+        return ""
+    return ("Its tangential contact forces were not given (without them they are taken as zero, and a frictional "
+            "packing is out of balance): give its contact-force file with --forces. ")
 
 
 def add_stiffness_options(parser) -> None:
@@ -54,8 +177,6 @@ def add_stiffness_options(parser) -> None:
 def law_argument(text: str):
     """``--law`` TEXT as a law; argparse shows the library's own message on error (e.g.
     "HertzMindlin.nu must lie in (-1, 0.5)"), not its generic "invalid value"."""
-    import argparse
-
     try:
         return parse_law(text)
     except InputError as exc:

@@ -1,5 +1,5 @@
-"""Pieces shared by the MD subcommands (prepare, compress, triaxial): run options, the
-checkpoint next to the output, the starting state, the best state of a failed run."""
+"""Pieces shared by the MD subcommands (prepare, compress, triaxial, check-tangent): run
+options, the checkpoint next to the output, the starting state, the best state of a failed run."""
 
 from __future__ import annotations
 
@@ -23,24 +23,38 @@ def seconds(text: str) -> float:
     return value
 
 
+#: Settings fields whose option is not named after them (else dt_fraction -> --dt-fraction).
+OPTIONS = {"inertia": "--inertia-number"}
+
+
 def md_settings(**options):
     """MD Settings with the fields given on the command line (``options``: field -> value,
     None for the default); a value out of range is refused under its option's name
-    (dt_fraction -> --dt-fraction), not recorded as it is."""
+    (:data:`OPTIONS`), not recorded as it is."""
     from ..md.protocol import Settings, check_setting
 
     given = {k: v for k, v in options.items() if v is not None}
     for name, value in given.items():
-        check_setting(name, value, "--" + name.replace("_", "-"))
+        check_setting(name, value, OPTIONS.get(name, "--" + name.replace("_", "-")))
     return Settings(**given)
 
 
 def add_run_arguments(parser) -> None:
     """--checkpoint, --checkpoint-interval, --quiet, -o/--output: how every MD command runs."""
+    from ._common import add_output_option
+
     parser.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
     parser.add_argument("--checkpoint-interval", type=seconds, default=60.0, help="seconds between checkpoints")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
-    parser.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    add_output_option(parser, required=True, help="output HDF5 file")
+
+
+def add_inertia_number(parser, help: str, default=None, former=("--inertia",)) -> None:
+    """``--inertia-number I``: a rate as an inertia number (``former``: its former spellings)."""
+    from ._common import StoreAction
+
+    parser.add_argument("--inertia-number", *former, dest="inertia_number", type=float, default=default,
+                        action=StoreAction, deprecated=former, metavar="I", help=help)
 
 
 def checkpoint_path(args, *, announce: bool = True) -> Path:
@@ -68,26 +82,27 @@ def locked_outputs(run):
     @functools.wraps(run)
     def locked(args):
         from .. import io
+        from ._common import input_files
 
         out = Path(args.output)
         ckpt = checkpoint_path(args, announce=False)
         io.guard_outputs({"-o/--output": (out, "hdf5"), "--checkpoint": (ckpt, "checkpoint"),
                           "(unconverged state of -o)": (unconverged_path(out), "hdf5")},
-                         inputs=[getattr(args, "file", None)])
+                         inputs=input_files(args) if hasattr(args, "file") else [])
         with io.output_lock(out, ckpt):
             return run(args)
 
     return locked
 
 
-def read_start(path, index: int | None = None):
-    """The starting packing of an MD command; a note on stderr when it carries no contact
-    forces (the tangential springs then start at zero)."""
-    from ._common import read_any
+def read_start(args):
+    """The starting packing of an MD command (FILE and the reader options); a note on stderr
+    when it carries no contact forces (the tangential springs then start at zero)."""
+    from ._common import read_packing
 
-    pack = read_any(path, index=index)
+    pack = read_packing(args)
     if pack.contact_forces is None:
-        print(f"{path}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
+        print(f"{args.file}: no contact forces stored; starting from the geometry (springs at zero)", file=sys.stderr)
     return pack
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from ._common import positive_list
+from ._common import add_output_option, add_packing_arguments, input_files, positive_list
+from ._md import add_inertia_number
 
 
 def add_parser(subparsers) -> None:
@@ -18,39 +19,38 @@ def add_parser(subparsers) -> None:
                     "tensor (isotropic case: E and 1 - 2 nu).  The table shows where the response stops being "
                     "elastic.",
     )
-    p.add_argument("file", metavar="FILE", help="equilibrated packing (quasistatic HDF5 or any loader format)")
-    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
+    add_packing_arguments(p, help="equilibrated packing (quasistatic HDF5 or any format of docs/loaders.md)")
     p.add_argument("--amplitudes", default="1e-6,1e-5,1e-4", metavar="LIST",
                    help="comma-separated axial strain amplitudes (default 1e-6,1e-5,1e-4)")
     p.add_argument("--precision", type=float, default=1e-3,
                    help="target measurement error of the slope at the smallest amplitude (default 1e-3)")
-    p.add_argument("--inertia", type=float, default=1e-4,
-                   help="inertia number of the strain ramps (default 1e-4)")
+    add_inertia_number(p, "rate of the strain ramps as an inertia number I = rate * sqrt(m/(P d)) (default 1e-4)",
+                       default=1e-4)
     p.add_argument("--sliding", choices=("elastic", "free"), default="elastic",
                    help="contacts at the Coulomb limit in the static prediction (default elastic)")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="draw the measured slopes against the prediction")
-    p.add_argument("-o", "--output", default=None, metavar="OUT.h5",
-                   help="save the relaxed reference state and the result (/results/tangent_check)")
+    add_output_option(p, default=None, metavar="OUT.h5",
+                      help="save the relaxed reference state and the result (/results/tangent_check)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..md.triaxial import tangent_check
-    from ._common import print_json, read_any, table
+    from ._common import print_json, read_packing, table
 
     amps = positive_list(args.amplitudes, "--amplitudes")
     if any(a >= 0.1 for a in amps):
         raise InputError(f"--amplitudes {args.amplitudes!r}: small strains only (< 0.1)")
-    for name, v in (("--precision", args.precision), ("--inertia", args.inertia)):
+    for name, v in (("--precision", args.precision), ("--inertia-number", args.inertia_number)):
         if not v > 0:
             raise InputError(f"{name} must be positive, got {v}")
     from ..io import guard_outputs
 
-    guard_outputs({"-o/--output": (args.output, "hdf5"), "--plot": args.plot}, inputs=[args.file])
-    pack = read_any(args.file, index=args.index)
-    res = tangent_check(pack, amps, precision=args.precision, inertia=args.inertia, sliding=args.sliding,
+    guard_outputs({"-o/--output": (args.output, "hdf5"), "--plot": args.plot}, inputs=input_files(args))
+    pack = read_packing(args)
+    res = tangent_check(pack, amps, precision=args.precision, inertia=args.inertia_number, sliding=args.sliding,
                         progress=not args.quiet)
     d = res.to_dict()
     d["info"] = {k: v for k, v in d["info"].items() if k != "log"}
@@ -68,7 +68,7 @@ def run(args) -> int:
     dq, dev = res.predicted
     e, inu = res.isotropic
     print(f"{args.file}: n = {pack.n}, lateral stress {sum(res.reference['lateral_targets']) / 2:.6g} Pa, "
-          f"phi = {res.reference['phi']:.5f}, z* = {res.reference['zstar']:.3f}")
+          f"Phi = {res.reference['packing_fraction']:.5f}, z* = {res.reference['coordination_backbone']:.3f}")
     print(f"static prediction (triaxial_response of C, sliding {args.sliding}): dq/de_a = {dq / 1e6:.3f} MPa, "
           f"de_v/de_a = {dev:.4f}; isotropic projection: E = {e / 1e6:.3f} MPa, 1 - 2 nu = {inu:.4f}")
     rows = []

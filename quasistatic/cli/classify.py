@@ -2,20 +2,20 @@
 
 from __future__ import annotations
 
-from ._common import add_packing_arguments, packing_from_args, print_json, table
+from ._common import add_packing_arguments, print_json, read_packing, table
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
-        "classify", help="state classification (A/B/C/D-like) from (phi, z*) or from the wave speeds",
-        description="Which of the isotropic states A, B, C, D a packing resembles: from its solid fraction "
-                    "and backbone coordination (phi, z*), and from what an experiment measures, (phi, V_P, V_S), "
+        "classify", help="state classification (A/B/C/D-like) from (Phi, z*) or from the wave speeds",
+        description="Which of the isotropic states A, B, C, D a packing resembles: from its packing fraction "
+                    "and backbone coordination (Phi, z*), and from what an experiment measures, (Phi, V_P, V_S), "
                     "with z* inferred from the moduli. Reference: the table shipped with quasistatic "
                     "(docs/classify.md).",
     )
-    add_packing_arguments(p, law=False)
+    add_packing_arguments(p)
     p.add_argument("--route", choices=("phi-z", "speeds", "both"), default="both",
-                   help="phi-z: from (phi, z*); speeds: from (phi, V_P, V_S) only; both (default)")
+                   help="phi-z: from (Phi, z*); speeds: from (Phi, V_P, V_S) only; both (default)")
     p.add_argument("--table", metavar="JSON", default=None,
                    help="reference table (default: quasistatic/data/classify_reference.json)")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
@@ -33,7 +33,7 @@ def run(args) -> int:
     from ..elasticity import elastic_tensor
 
     ref = ReferenceTable.load(args.table)  # first: a bad table is refused before any analysis
-    packing = packing_from_args(args)
+    packing = read_packing(args)
     result = elastic_tensor(packing)
     c = classify(result, table=ref, route=args.route, young=getattr(packing.material.law, "E", None),
                  poisson=getattr(packing.material.law, "nu", None))
@@ -41,7 +41,7 @@ def run(args) -> int:
         print_json(c.to_dict())
         return 0
     print(f"{args.file}: {packing!r}")
-    print(f"phi = {c.phi:.4f}   P = {c.pressure:.4g} Pa   z* = {c.zstar:.3f}   "
+    print(f"Phi = {c.packing_fraction:.4f}   P = {c.pressure:.4g} Pa   z* = {c.coordination_backbone:.3f}   "
           f"V_P = {result.wave_speed_p:.4g} m/s   V_S = {result.wave_speed_s:.4g} m/s")
     print(f"reference: {ref!r}; clusters at P = {c.reference_pressure:.3g} Pa")
     for r in (c, c.alternative):
@@ -50,8 +50,8 @@ def run(args) -> int:
         print(f"\nroute {r.route}: label {r.label}, confidence {r.confidence:.3f}, p-value {r.p_value:.3g}"
               + ("  OUTLIER: resembles none of the states" if r.outlier else ""))
         if r.route == "speeds":
-            print(f"z* inferred from the wave speeds: {r.zstar_inferred:.3f} +/- {r.zstar_sigma:.3f} "
-                  f"(measured {r.zstar:.3f})")
+            print(f"z* inferred from the wave speeds: {r.coordination_backbone_inferred:.3f} "
+                  f"+/- {r.coordination_backbone_sigma:.3f} (measured {r.coordination_backbone:.3f})")
         print(table(_rows(r), ["state", "distance/spread", "probability", ""]))
     if c.flags:
         print(f"\nflags: {', '.join(c.flags)}")

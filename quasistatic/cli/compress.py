@@ -5,8 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ConvergenceError
-from ._common import positive_list
-from ._md import add_run_arguments, checkpoint_path, locked_outputs, md_settings, read_start, unconverged_path
+from ._common import add_packing_arguments, positive_list
+from ._md import (
+    add_inertia_number, add_run_arguments, checkpoint_path, locked_outputs, md_settings, read_start, unconverged_path,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -16,10 +18,10 @@ def add_parser(subparsers) -> None:
                     "given pressures, equilibrating at each; the output holds the series (labels = pressures) and "
                     "/packing = the last state.",
     )
-    p.add_argument("file", help="input HDF5 file (an equilibrated packing, e.g. from `quasistatic prepare`)")
+    add_packing_arguments(p, help="input packing (an equilibrated one, e.g. from `quasistatic prepare`)")
     p.add_argument("--pressures", required=True,
                    help="comma-separated increasing pressures in Pa, e.g. 1e4,1e5,1e6,1e7,1e8")
-    p.add_argument("--inertia", type=float, default=None, help="inertia-number cap (default 1e-3)")
+    add_inertia_number(p, "cap of the compaction rate as an inertia number I = rate * sqrt(m/(P d)) (default 1e-3)")
     add_run_arguments(p)
     p.set_defaults(func=locked_outputs(run))
 
@@ -30,8 +32,8 @@ def run(args) -> int:
     from ._common import table
 
     pressures = positive_list(args.pressures, "--pressures", "(Pa)", increasing=True)
-    settings = md_settings(inertia=args.inertia)
-    pack = read_start(args.file)
+    settings = md_settings(inertia=args.inertia_number)
+    pack = read_start(args)
     out = Path(args.output)
     ckpt = checkpoint_path(args, announce=False)
     try:
@@ -49,13 +51,13 @@ def run(args) -> int:
         raise
     io.save(out, states[-1], series=states, labels=[f"{p:g}" for p in pressures], log=run_.log_arrays(),
             results={"compress": {"pressures": pressures,
-                                  "phi": [s.metadata["phi"] for s in states],
-                                  "z": [s.metadata["z"] for s in states],
-                                  "zstar": [s.metadata["zstar"] for s in states]}})
+                                  **{k: [s.metadata[k] for s in states]
+                                     for k in ("packing_fraction", "coordination", "coordination_backbone")}}})
     ckpt.unlink(missing_ok=True)
-    rows = [[f"{p:.3g}", f"{s.metadata['phi']:.5f}", f"{s.metadata['z']:.4f}", f"{s.metadata['zstar']:.4f}",
+    rows = [[f"{p:.3g}", f"{s.metadata['packing_fraction']:.5f}", f"{s.metadata['coordination']:.4f}",
+             f"{s.metadata['coordination_backbone']:.4f}",
              f"{s.metadata['rattler_fraction']:.4f}", f"{s.metadata['residuals']['force']:.1e}"]
             for p, s in zip(pressures, states)]
-    print(table(rows, ["P (Pa)", "phi", "z", "z*", "x0", "force res"]))
+    print(table(rows, ["P (Pa)", "Phi", "z", "z*", "x0", "force res"]))
     print(f"-> {out}")
     return 0

@@ -11,16 +11,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import print_json
-from .info import add_reader_options, format_summary, read_packing, summary
+from ._common import add_packing_arguments, input_files, missing_forces_hint, print_json, read_packing
+from .info import add_equilibrium_tolerance, format_summary, summary
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("convert", help="read a LAMMPS/YADE/XYZ/text packing, check equilibrium, save it",
                               description=__doc__)
-    p.add_argument("input", metavar="IN", help="input file")
+    add_packing_arguments(p, metavar="IN", help="input file", former_index=("--frame",))
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output file (.h5, or .data .dump .xyz .csv .txt)")
-    add_reader_options(p)
+    add_equilibrium_tolerance(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -29,10 +29,9 @@ def run(args) -> int:
     import loaders
     from ..io import guard_output, save
 
-    box_file = args.box[0] if args.box and len(args.box) == 1 else None  # --box may name a file
-    guard_output(args.output, inputs=[args.input, args.forces, box_file])
+    guard_output(args.output, inputs=input_files(args))
     packing = read_packing(args)
-    s = summary(packing, args.tolerance)
+    s = summary(packing, args.equilibrium_tolerance)
     out = Path(args.output)
     if out.suffix.lower() in (".h5", ".hdf5"):
         save(out, packing, results={"equilibrium": {**s["equilibrium"], "in_equilibrium": s["in_equilibrium"],
@@ -40,11 +39,11 @@ def run(args) -> int:
     else:
         loaders.write(out, packing)
     if args.json:
-        print_json({"file": str(args.input), "output": str(out), **s})
+        print_json({"file": str(args.file), "output": str(out), **s})
     else:
-        print(format_summary(args.input, s))
+        print(format_summary(args.file, s))
         print(f"wrote {out}")
         if not s["in_equilibrium"]:
-            print(f"warning: not in equilibrium (residual above {s['equilibrium_tolerance']:g}); "
-                  "moduli of this packing would be meaningless until it is relaxed")
+            print(f"warning: not in equilibrium (residual above {s['equilibrium_tolerance']:g}). "
+                  f"{missing_forces_hint(packing)}Moduli of this packing would be meaningless until it is relaxed.")
     return 0

@@ -4,7 +4,7 @@ Prepares small isotropic packings of glass beads in the four states A, B, C, D o
 review by the toolkit's own MD compaction (10 kPa, μ = 0.3), checks their equilibrium
 independently, and prints Φ, z*, x0, B, G, V_P, V_S for each — the review's isotropic-state
 table in miniature — then writes a Markdown report with texture, stability, classification
-and figures (``quasistatic report``).  The packings are saved to ``--out`` for further commands
+and figures (``quasistatic report``).  The packings are saved to ``-o/--output`` for further commands
 (`quasistatic moduli|stability|texture|network FILE.h5`).
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 from ..elasticity import elastic_tensor
 from ..equilibrium import equilibrium_report
 from ..io import save
-from ._common import table
+from ._common import add_output_option, table
 
 STATES = ("A", "B", "C", "D")
 
@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="random seed of the initial granular gas")
     p.add_argument("--pressure", type=float, default=1e4, help="confining pressure in Pa (default 1e4)")
     p.add_argument("--states", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
-    p.add_argument("--out", default="demo-out", help="folder for the packings (default demo-out)")
+    add_output_option(p, deprecated=("--out",), default="demo-out", metavar="DIR",
+                      help="folder for the packings and the report (default demo-out)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--no-report", dest="report", action="store_false",
                    help="skip the Markdown report (texture, stability, classification, figures)")
@@ -47,11 +48,13 @@ def run(args) -> int:
         from ..errors import InputError
 
         raise InputError(f"--states: unknown state(s) {', '.join(bad)}; choose among A, B, C, D")
-    out = Path(args.out)
+    out = Path(args.output)
     from ..io import guard_outputs
 
-    guard_outputs({"--out": (out, "folder"), **{f"--out (state {s})": (out / f"state_{s}.h5", "hdf5") for s in states},
-                   **{f"--out (report {n})": (out / n, "text") for n in ("report.md", "report.json") if args.report}})
+    guard_outputs({"-o/--output": (out, "folder"),
+                   **{f"-o/--output (state {s})": (out / f"state_{s}.h5", "hdf5") for s in states},
+                   **{f"-o/--output (report {n})": (out / n, "text")
+                      for n in ("report.md", "report.json") if args.report}})
     rows = []
     t_all = time.perf_counter()
     # A and C of one seed share their frictionless assembly: made once, then removed
@@ -76,7 +79,7 @@ def run(args) -> int:
         shared.unlink(missing_ok=True)
     print(f"\nIsotropic states at P = {args.pressure:g} Pa, {args.n} glass beads (E = 70 GPa, nu = 0.3, mu = 0.3), "
           f"seed {args.seed}:\n")
-    print(table(rows, ["state", "phi", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)", "V_S (m/s)",
+    print(table(rows, ["state", "Phi", "z*", "x0 (%)", "B (MPa)", "G (MPa)", "V_P (m/s)", "V_S (m/s)",
                        "max|F|/<F_N>", "MD CPU (s)"]))
     if shared is not None:
         print("(MD CPU of C: its own phases; it starts from A's frictionless assembly)")

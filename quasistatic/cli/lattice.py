@@ -29,5 +29,5 @@ def run(args) -> int:
     pk = lattice(args.kind, args.cells, args.diameter, args.overlap, MATERIALS[args.material](),
                  primitive=args.primitive)
     save(args.output, pk)
-    print(f"wrote {args.output}: {args.kind} lattice, {pk.n} grains, phi = {pk.packing_fraction:.4f}")
+    print(f"wrote {args.output}: {args.kind} lattice, {pk.n} grains, Phi = {pk.packing_fraction:.4f}")
     return 0

@@ -8,7 +8,9 @@ from ..elasticity import elastic_tensor
 from ..equilibrium import equilibrium_report
 from ..errors import EquilibriumError, InputError
 from ..reduction import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
-from ._common import add_packing_arguments, add_stiffness_options, packing_from_args, print_json
+from ._common import (
+    StoreAction, add_packing_arguments, add_stiffness_options, missing_forces_hint, print_json, read_packing,
+)
 
 #: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
 REFUSE_RESIDUAL = 1e-2
@@ -25,8 +27,9 @@ def add_parser(sub) -> None:
                    help=f"auto (default): CHOLMOD up to {AMG_ABOVE} reduced unknowns, multigrid CG above "
                         f"(block-Jacobi CG above {JACOBI_ABOVE} without pyamg); cholmod, splu (SciPy SuperLU), "
                         "cg (best preconditioner available), cg-amg, cg-jacobi")
-    p.add_argument("--tolerance", type=float, default=ITERATIVE_TOLERANCE,
-                   help=f"relative residual of the iterative solves (default {ITERATIVE_TOLERANCE:g}: "
+    p.add_argument("--cg-tolerance", "--tolerance", dest="cg_tolerance", type=float, default=ITERATIVE_TOLERANCE,
+                   action=StoreAction, deprecated=("--tolerance",), metavar="TOL",
+                   help=f"relative residual of the iterative (CG) solves (default {ITERATIVE_TOLERANCE:g}: "
                         "B and G within 1e-6 of the direct solution)")
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
@@ -38,17 +41,17 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from ..static import static_system
 
-    pk = packing_from_args(args)
+    pk = read_packing(args)
     st = static_system(pk, prestress=args.prestress, sliding=args.sliding)  # contacts found once
     eq = equilibrium_report(st)
     if eq.force_residual > REFUSE_RESIDUAL and not args.allow_unbalanced:
         raise EquilibriumError(
             f"{args.file}: far from equilibrium ({eq}); the static method needs an equilibrated packing. "
-            "Relax it first, or pass --allow-unbalanced to compute anyway"
+            f"{missing_forces_hint(pk)}Relax it first, or pass --allow-unbalanced to compute anyway"
         )
-    if not 0.0 < args.tolerance < 1.0:
-        raise InputError(f"--tolerance must lie in (0, 1), got {args.tolerance:g}")
-    res = elastic_tensor(st, method=args.solver, ordering=args.ordering, tolerance=args.tolerance)
+    if not 0.0 < args.cg_tolerance < 1.0:
+        raise InputError(f"--cg-tolerance must lie in (0, 1), got {args.cg_tolerance:g}")
+    res = elastic_tensor(st, method=args.solver, ordering=args.ordering, tolerance=args.cg_tolerance)
     if args.json:
         d = res.to_dict()
         d["equilibrium"] = eq.to_dict()

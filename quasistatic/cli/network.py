@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import add_packing_arguments, packing_from_args, print_json, table
+from ._common import add_packing_arguments, input_files, print_json, read_packing, table
 
 
 def add_parser(sub) -> None:
@@ -29,8 +29,8 @@ def run(args) -> int:
     from ..network import contact_graph, network_summary, write_graphml
 
     guard_outputs({"--graphml": (args.graphml, "graphml"), "--plot": args.plot, "--slice": args.slice},
-                  inputs=[args.file])
-    packing = packing_from_args(args)
+                  inputs=input_files(args))
+    packing = read_packing(args)
     contacts = find_contacts(packing)
     graph = contact_graph(packing, contacts, frictionless=is_frictionless(packing.material.law))
     summary = network_summary(packing, contacts, force_bins=args.force_bins, graph=graph)

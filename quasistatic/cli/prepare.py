@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from ._md import add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, md_settings
+from ._md import add_inertia_number, add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, md_settings
 
 
 def add_parser(subparsers) -> None:
@@ -22,7 +22,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--mu", type=float, default=0.3, help="final friction coefficient (default 0.3)")
     p.add_argument("--zeta", type=float, default=None,
                    help="normal damping of the frictionless phases, fraction of critical (default 0.98)")
-    p.add_argument("--inertia", type=float, default=None, help="inertia-number cap of the compaction (default 1e-3)")
+    add_inertia_number(p, "cap of the compaction rate as an inertia number I = rate * sqrt(m/(P d)) (default 1e-3)")
     p.add_argument("--dt-fraction", type=float, default=None, help="time step / collision time (default 0.04)")
     p.add_argument("--max-inertial-times", type=float, default=None,
                    help="give up a phase after this many inertial times sqrt(m/(P d)) (default 3000)")
@@ -37,7 +37,7 @@ def settings_from_args(args):
     if args.zeta is not None and args.state in ("B", "D") and args.mu > 0:
         raise InputError(f"--zeta is the damping of the frictionless phases, and recipe {args.state} with "
                          f"--mu {args.mu:g} has none (its phases are damped by zeta_frictional)")
-    return md_settings(zeta=args.zeta, inertia=args.inertia, dt_fraction=args.dt_fraction,
+    return md_settings(zeta=args.zeta, inertia=args.inertia_number, dt_fraction=args.dt_fraction,
                        max_inertial_times=args.max_inertial_times)
 
 
@@ -57,7 +57,8 @@ def run(args) -> int:
     io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})
     ckpt.unlink(missing_ok=True)
     md = pack.metadata
-    print(f"state {args.state}: n = {pack.n}, phi = {md['phi']:.5f}, z = {md['z']:.4f}, z* = {md['zstar']:.4f}, "
+    print(f"state {args.state}: n = {pack.n}, Phi = {md['packing_fraction']:.5f}, z = {md['coordination']:.4f}, "
+          f"z* = {md['coordination_backbone']:.4f}, "
           f"rattlers = {md['rattler_fraction']:.4f}, steps = {md['steps']}, "
           f"residuals: force {md['residuals']['force']:.2e}, torque {md['residuals']['torque']:.2e}, "
           f"pressure {md['residuals']['pressure']:+.2e} -> {out}")

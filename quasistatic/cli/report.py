@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 
+from ._common import add_output_option
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("report", help="Markdown report with figures on a study folder",
-                       description="Read every *.h5 of DIR and write a report: table of phi, z*, x0, B, G, V_P, "
+                       description="Read every *.h5 of DIR and write a report: table of Phi, z*, x0, B, G, V_P, "
                                    "V_S, texture; V_P and V_S against P with power-law fits; moduli against z* "
-                                   "and phi; stability; classification; provenance (docs/report.md).")
+                                   "and Phi; stability; classification; provenance (docs/report.md).")
     p.add_argument("folder", metavar="DIR", help="folder of quasistatic HDF5 files (e.g. from quasistatic study)")
-    p.add_argument("-o", "--out", default=None, metavar="FILE", help="report file (default DIR/report.md)")
+    add_output_option(p, deprecated=("--out",), default=None, metavar="FILE",
+                      help="report file (default DIR/report.md)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -20,9 +24,10 @@ def run(args) -> int:
     from ..io import guard_outputs
     from ..study import write_report
 
-    out = Path(args.out) if args.out else Path(args.folder) / "report.md"  # and its numbers, <stem>.json
-    guard_outputs({"-o/--out": (out, "text"), "-o/--out (numbers)": (out.with_name(f"{out.stem}.json"), "text")},
+    out = Path(args.output) if args.output else Path(args.folder) / "report.md"  # and its numbers, <stem>.json
+    guard_outputs({"-o/--output": (out, "text"),
+                   "-o/--output (numbers)": (out.with_name(f"{out.stem}.json"), "text")},
                   inputs=sorted(Path(args.folder).glob("*.h5")))
-    path = write_report(args.folder, args.out, quiet=args.quiet)
+    path = write_report(args.folder, args.output, quiet=args.quiet)
     print(f"report written to {path}")
     return 0

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_packing_arguments, add_stiffness_options, packing_from_args, print_json, table
+from ._common import (
+    add_packing_arguments, add_stiffness_options, input_files, missing_forces_hint, print_json, read_packing,
+    table,
+)
 
 
 def add_parser(sub) -> None:
@@ -38,8 +41,8 @@ def run(args) -> int:
     from ..static import static_system
 
     if args.save_modes:
-        guard_output(args.save_modes, inputs=[args.file], kind="npz", option="--save-modes")
-    pk = packing_from_args(args)
+        guard_output(args.save_modes, inputs=input_files(args), kind="npz", option="--save-modes")
+    pk = read_packing(args)
     res = stability(static_system(pk, prestress=args.prestress, sliding=args.sliding), n_modes=args.modes,
                     method=args.method)
     if args.save_modes:
@@ -56,7 +59,7 @@ def run(args) -> int:
             print(f"  modes written to {args.save_modes}")
     if res.force_residual > 1e-2 and not args.json:
         print(f"warning: max net force / <F_N> = {res.force_residual:.2e}: the packing is not in equilibrium; "
-              "the verdict concerns its current contact forces", file=sys.stderr)
+              f"the verdict concerns its current contact forces. {missing_forces_hint(pk)}".rstrip(), file=sys.stderr)
     return 0
 
 
@@ -110,7 +113,7 @@ def format_result(res, name: str) -> str:
     ]
     if res.isostaticity is not None:
         iso = res.isostaticity
-        lines.append(f"  isostaticity       z* - 6 = {iso['z_star_minus_6']:+.4f}, N_c - (3N' - 3) = "
+        lines.append(f"  isostaticity       z* - 6 = {iso['coordination_backbone_minus_6']:+.4f}, N_c - (3N' - 3) = "
                      f"{iso['contact_excess']:+d}")
     if res.zero_force_contacts or res.near_contacts:
         lines.append(f"  weak contacts      {res.zero_force_contacts} contacts carrying almost no force, "

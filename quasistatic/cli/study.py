@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..errors import InputError
-from ._common import positive_list
+from ._common import add_output_option, positive_list
 
 
 def add_parser(sub) -> None:
@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
     p.add_argument("--states", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
     p.add_argument("--pressures", default="1e4,1e5,1e6,1e7,1e8",
                    help="increasing pressures in Pa, comma-separated; the first is the preparation pressure")
-    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    add_output_option(p, deprecated=("--out",), required=True, metavar="DIR", help="output folder")
     p.add_argument("--md-progress", action="store_true", help="also show the MD progress lines")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
@@ -28,10 +28,10 @@ def run(args) -> int:
 
     if args.seeds < 1:
         raise InputError(f"--seeds: give at least 1, got {args.seeds}")
-    guard_output(args.out, kind="folder", option="-o/--out")
-    with output_lock(args.out):  # a second study of the same folder fails at once
-        files = run_study(args.out, n=args.n, seeds=range(1, args.seeds + 1),
+    guard_output(args.output, kind="folder", option="-o/--output")
+    with output_lock(args.output):  # a second study of the same folder fails at once
+        files = run_study(args.output, n=args.n, seeds=range(1, args.seeds + 1),
                           states=[s for s in args.states.split(",") if s.strip()], pressures=positive_list(args.pressures, "--pressures", "(Pa)", increasing=True),
                           quiet=args.quiet, md_progress=args.md_progress and not args.quiet)
-    print(f"{len(files)} file(s) in {args.out}/. Next: quasistatic report {args.out}")
+    print(f"{len(files)} file(s) in {args.output}/. Next: quasistatic report {args.output}")
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import add_packing_arguments, packing_from_args, print_json, table
+from ._common import add_packing_arguments, input_files, print_json, read_packing, table
 
 
 def add_parser(sub) -> None:
@@ -29,8 +29,8 @@ def run(args) -> int:
     from ..texture import texture
 
     if args.plot:
-        guard_output(args.plot, inputs=[args.file], option="--plot")
-    packing = packing_from_args(args)
+        guard_output(args.plot, inputs=input_files(args), option="--plot")
+    packing = read_packing(args)
     tex = texture(packing, axis=args.axis, bins=args.bins, which="all" if args.all_contacts else "backbone")
     if args.plot:
         from ..plots import plot_texture

@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ._common import positive_list
-from ._md import add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, read_start
+from ._common import add_packing_arguments, input_files, positive_list
+from ._md import add_inertia_number, add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, read_start
 
 
 def add_parser(subparsers) -> None:
@@ -21,13 +21,10 @@ def add_parser(subparsers) -> None:
                     "series, with its tangent moduli (/results/moduli).  A checkpoint next to the output lets a "
                     "killed run resume.",
     )
-    p.add_argument("file", metavar="FILE",
-                   help="input packing (an equilibrated state, e.g. from `quasistatic prepare`)")
-    p.add_argument("--index", type=int, default=None, help="state INDEX of the file's series (default: /packing)")
+    add_packing_arguments(p, help="input packing (an equilibrated state, e.g. from `quasistatic prepare`)")
     p.add_argument("--pressure", type=float, required=True, help="confining pressure P, Pa")
     p.add_argument("--strain-rate", type=float, default=None, help="axial strain rate, 1/s")
-    p.add_argument("--inertia-number", type=float, default=None,
-                   help="axial rate as an inertia number I = rate * sqrt(m/(P d)) (e.g. 1e-3)")
+    add_inertia_number(p, "axial rate as an inertia number I = rate * sqrt(m/(P d)) (e.g. 1e-3)", former=())
     p.add_argument("--to", type=float, required=True, help="final axial strain (shortening positive), e.g. 0.3")
     p.add_argument("--save-at", default=None, metavar="LIST",
                    help="comma-separated axial strains at which to save equilibrated states, e.g. 0.01,0.05,0.1")
@@ -73,9 +70,9 @@ def run(args) -> int:
         check_picture_path(args.plot, "--plot")  # before the test, not after it
         plot = Path(args.plot)  # and the texture and moduli pictures drawn next to it (_plots)
         io.guard_outputs({"--plot": plot, **{f"--plot ({k})": plot.with_name(f"{plot.stem}-{k}{plot.suffix}")
-                                             for k in ("texture", "moduli")}}, inputs=[args.file])
+                                             for k in ("texture", "moduli")}}, inputs=input_files(args))
     save_at = positive_list(args.save_at, "--save-at") if args.save_at else []
-    pack = read_start(args.file, index=args.index)
+    pack = read_start(args)
     out = Path(args.output)
     ckpt = checkpoint_path(args)
     t0 = time.process_time()
@@ -98,23 +95,25 @@ def run(args) -> int:
     rows = []
     for k, st in enumerate(res.states):
         m = st.metadata
-        row = [f"{m['eps_a']:.5f}", f"{m['q_p']:+.4f}", f"{m.get('eps_v', 0.0):+.5f}", f"{m['phi']:.5f}",
-               f"{m['zstar']:.3f}", m["hold"]]
+        row = [f"{m['eps_a']:.5f}", f"{m['q_p']:+.4f}", f"{m.get('eps_v', 0.0):+.5f}", f"{m['packing_fraction']:.5f}",
+               f"{m['coordination_backbone']:.3f}", m["hold"]]
         if args.moduli:
             mod = results["moduli"]
             row += [f"{mod['C33'][k] / 1e6:.1f}", f"{mod['C11'][k] / 1e6:.1f}", f"{mod['C44'][k] / 1e6:.1f}"]
         rows.append(row)
-    head = ["eps_a", "q/P", "eps_v", "phi", "z*", "hold"] + (["C33 MPa", "C11 MPa", "C44 MPa"] if args.moduli else [])
+    head = ["eps_a", "q/P", "eps_v", "Phi", "z*", "hold"] + (["C33 MPa", "C11 MPa", "C44 MPa"] if args.moduli else [])
     print(table(rows, head))
     sm = res.summary
     lat = sm.get("lateral", {})
     print(f"peak q/P = {sm.get('q_peak_p', float('nan')):.4f} at eps_a = {sm.get('eps_peak', float('nan')):.4f} "
-          f"(phi = {sm.get('phi_peak_deg', float('nan')):.2f} deg, moving average over {sm.get('smooth', 0):g}); "
+          f"(friction angle {sm.get('friction_angle_peak_deg', float('nan')):.2f} deg, moving average over "
+          f"{sm.get('smooth', 0):g}); "
           f"lateral stress: mean {lat.get('mean', float('nan')):+.1e}, r.m.s. {lat.get('rms', float('nan')):.1e} of P")
     if "critical" in sm:
         c = sm["critical"]
         print(f"last {c['window'][1] - c['window'][0]:.3g} of eps_a: q/P = {c['q_p']:.4f} +- {c['q_p_std']:.4f} "
-              f"(phi = {c['phi_deg']:.2f} deg), Phi = {c['solid_fraction']:.4f}, z* = {c['zstar']:.3f}, "
+              f"(friction angle {c['friction_angle_critical_deg']:.2f} deg), Phi = {c['packing_fraction']:.4f}, "
+              f"z* = {c['coordination_backbone']:.3f}, "
               f"dilatancy -deps_v/deps_a = {c['dilatancy']:+.3f}")
     print(f"{res.info['steps']} steps, {md_cpu:.1f} CPU s -> {out}")
     return 0
@@ -127,7 +126,7 @@ def _plots(path: Path, res, moduli) -> list[Path]:
 
     sm = res.summary.get("critical", {})
     out = [plot_triaxial([(path.stem, res.record)], path, critical_q_p=sm.get("q_p"),
-                         critical_phi=sm.get("solid_fraction"))]
+                         critical_packing_fraction=sm.get("packing_fraction"))]
     if len(res.states) > 1:
         tex = path.with_name(f"{path.stem}-texture{path.suffix}")
         out.append(plot_orientation_path([texture(s) for s in res.states],

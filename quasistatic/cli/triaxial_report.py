@@ -12,9 +12,9 @@ from ..errors import InputError
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "triaxial-report", help="recorded triaxial tests side by side: peak, critical state, stress-dilatancy",
-        description="Read the records of `quasistatic triaxial` outputs and print, per test, the start solid "
+        description="Read the records of `quasistatic triaxial` outputs and print, per test, the start packing "
                     "fraction, the maximum of q/P (moving average over 0.01 of eps_a), the densest state and the "
-                    "critical state (q/P with its standard error, phi_c, Phi_c, z*); per group of labels with "
+                    "critical state (q/P with its standard error, friction angle, Phi_c, z*); per group of labels with "
                     "the same first letter, means and sample standard deviations; and the stress-dilatancy line "
                     "q/P = M + k d (d = -deps_v/deps_a, docs/triaxial.md) with, for --window, each test's mean "
                     "q/P there against the line's prediction from its volume change.",
@@ -93,17 +93,20 @@ def run(args) -> int:
     rows = []
     for k, s in res["samples"].items():
         c = s.get("critical")
-        crit = ([f"{c['q_p']:.3f} +- {c['q_p_sem']:.3f}", f"{c['phi_deg']:.2f}", f"{c['solid_fraction']:.4f}",
-                 f"{c['zstar']:.3f}", f"{c['dilatancy']:+.3f}"] if c else ["-"] * 5)
-        rows.append([k, f"{s['phi_initial']:.4f}", f"{s['eps_a_max']:.3f}", f"{s['q_peak_p']:.3f}",
-                     f"{s['eps_peak']:.3f}", f"{s['phi_max']:.4f}", f"{s['eps_phi_max']:.3f}", *crit])
+        crit = ([f"{c['q_p']:.3f} +- {c['q_p_sem']:.3f}", f"{c['friction_angle_critical_deg']:.2f}",
+                 f"{c['packing_fraction']:.4f}", f"{c['coordination_backbone']:.3f}", f"{c['dilatancy']:+.3f}"]
+                if c else ["-"] * 5)
+        rows.append([k, f"{s['packing_fraction_initial']:.4f}", f"{s['eps_a_max']:.3f}", f"{s['q_peak_p']:.3f}",
+                     f"{s['eps_peak']:.3f}", f"{s['packing_fraction_max']:.4f}", f"{s['eps_packing_fraction_max']:.3f}",
+                     *crit])
     print(table(rows, ["test", "Phi0", "eps end", "max q/P", "at eps_a", "densest Phi", "at eps_a", "q/P_c",
-                       "phi_c deg", "Phi_c", "z*_c", "dilatancy_c"]))
-    if any(g["n"] > 1 for g in res["groups"].values()):
+                       "φ_c deg", "Phi_c", "z*_c", "dilatancy_c"]))
+    if any(g["n_tests"] > 1 for g in res["groups"].values()):
         print()
-        print(table([[k, str(g["n"]), _pm(g["q_peak_p"], ".3f"), _pm(g["q_p"], ".3f"), _pm(g["phi_deg"], ".2f"),
-                      _pm(g["solid_fraction"], ".4f"), _pm(g["zstar"], ".3f")] for k, g in res["groups"].items()],
-                    ["group", "n", "max q/P", "q/P_c", "phi_c deg", "Phi_c", "z*_c"]))
+        print(table([[k, str(g["n_tests"]), _pm(g["q_peak_p"], ".3f"), _pm(g["q_p"], ".3f"),
+                      _pm(g["friction_angle_critical_deg"], ".2f"), _pm(g["packing_fraction"], ".4f"),
+                      _pm(g["coordination_backbone"], ".3f")] for k, g in res["groups"].items()],
+                    ["group", "n", "max q/P", "q/P_c", "φ_c deg", "Phi_c", "z*_c"]))
     sd = res["stress_dilatancy"]
     print(f"\nstress-dilatancy on {', '.join(sd['calibrated_on'])}: q/P = {sd['m']:.3f} + {sd['k']:.3f} d "
           f"(r.m.s. {sd['rms']:.3f}; moving averages over {sd['width']:g} of eps_a, from eps_a = {sd['eps_min']:g})")
@@ -129,7 +132,7 @@ def _plots(args, records: dict, res: dict) -> None:
         crit = [s["critical"] for s in res["samples"].values() if "critical" in s]
         plot_triaxial(list(records.items()), args.plot, smooth=0.01,
                       critical_q_p=sum(c["q_p"] for c in crit) / len(crit) if crit else None,
-                      critical_phi=sum(c["solid_fraction"] for c in crit) / len(crit) if crit else None,
+                      critical_packing_fraction=sum(c["packing_fraction"] for c in crit) / len(crit) if crit else None,
                       title="Triaxial tests (q/P smoothed over 0.01 of eps_a; dashed: mean critical state)")
         print(f"curves drawn in {args.plot}", file=sys.stderr)
     if args.dilatancy_plot:

@@ -19,12 +19,14 @@ from .dilatancy import fit_stress_dilatancy, window_prediction
 from .triaxial import LOADING, loading_rows, triaxial_summary
 
 #: per-sample values reported (keys of the summary, then of its critical state)
-SAMPLE_KEYS = ("phi_initial", "q_peak_p", "eps_peak", "phi_peak_deg", "phi_max", "eps_phi_max", "eps_a_max")
-CRITICAL_KEYS = ("q_p", "q_p_sem", "phi_deg", "solid_fraction", "zstar", "n3_2", "dilatancy")
+SAMPLE_KEYS = ("packing_fraction_initial", "q_peak_p", "eps_peak", "friction_angle_peak_deg", "packing_fraction_max",
+               "eps_packing_fraction_max", "eps_a_max")
+CRITICAL_KEYS = ("q_p", "q_p_sem", "friction_angle_critical_deg", "packing_fraction", "coordination_backbone", "n2",
+                 "dilatancy")
 
 
 def _check_record(label: str, record: dict) -> dict:
-    missing = [k for k in ("kind", "eps_a", "q_p", "eps_v", "phi") if k not in record]
+    missing = [k for k in ("kind", "eps_a", "q_p", "eps_v", "packing_fraction") if k not in record]
     if missing:
         raise InputError(f"{label}: not a triaxial record (no log field {', '.join(missing)}); "
                          "expected the output of quasistatic triaxial")
@@ -46,7 +48,7 @@ def compare_triaxial(records: dict, *, critical_from: float | None = None, calib
     cover it are skipped, with the reason); width, eps_min: of the fit
     (:func:`~quasistatic.md.dilatancy.fit_stress_dilatancy`).
 
-    Returns {"samples": {label: {...}}, "groups": {letter: {key: [mean, std]}},
+    Returns {"samples": {label: {...}}, "groups": {letter: {"n_tests", key: [mean, std]}},
     "stress_dilatancy": {"calibrated_on": [...], "m", "k", "rms", "points", "width",
     "eps_min", "windows": {label: window_prediction or {"skipped": reason}}}}.
     """
@@ -64,10 +66,10 @@ def compare_triaxial(records: dict, *, critical_from: float | None = None, calib
     groups = {}
     for letter in sorted({k[:1] for k in samples}):
         members = [samples[k] for k in samples if k[:1] == letter]
-        g = {"n": len(members)}
-        for key in ("q_peak_p", "phi_initial"):
+        g = {"n_tests": len(members)}
+        for key in ("q_peak_p", "packing_fraction_initial"):
             g[key] = _mean_std([m[key] for m in members])
-        for key in ("q_p", "phi_deg", "solid_fraction", "zstar"):
+        for key in ("q_p", "friction_angle_critical_deg", "packing_fraction", "coordination_backbone"):
             g[key] = _mean_std([m["critical"][key] for m in members if "critical" in m])
         groups[letter] = g
     chosen = {k: c for k, c in curves.items() if calibrate is None or k.startswith(calibrate)}

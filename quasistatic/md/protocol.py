@@ -24,6 +24,7 @@ from ..contacts import MAX_RELATIVE_OVERLAP
 from ..errors import ConvergenceError, InputError, LawValidityError
 from ..laws import HertzMindlin, Law, is_frictionless
 from ..packing import Material, Packing
+from ..vocabulary import current_metadata, current_names
 from . import _kernels as K
 from .checkpoint import load_checkpoint, save_checkpoint
 from .engine import Check, Engine, require_md_memory
@@ -169,14 +170,27 @@ class Progress:
         self._last = now
         self.stream.write(
             f"[{now - self._t0:7.1f}s] {phase:<14s} step {eng.step:>9d}  P/P*={c.pressure / target:9.6f}  "
-            f"phi={c.phi:.5f}  z={c.z:5.3f}  z*={c.zstar:5.3f}  |F|res={c.force_residual:8.2e}  "
+            f"Phi={c.phi:.5f}  z={c.z:5.3f}  z*={c.zstar:5.3f}  |F|res={c.force_residual:8.2e}  "
             f"|T|res={c.torque_residual:8.2e}  Ek/Eel={c.kinetic:8.1e}\n"
         )
         self.stream.flush()
 
 
-_LOG_FIELDS = ("phase", "step", "time", "p_ratio", "phi", "z", "zstar", "force_residual", "torque_residual",
-               "kinetic", "dt")
+_LOG_FIELDS = ("phase", "step", "time", "p_ratio", "packing_fraction", "coordination", "coordination_backbone",
+               "force_residual", "torque_residual", "kinetic", "dt")
+
+
+def _current_names(st: dict) -> dict:
+    """A checkpoint (or shared stage) written before the quantities had their one names
+    (quasistatic.vocabulary) with those names: its identity, log columns and saved states."""
+    out = dict(st)
+    if "meta" in out:
+        out["meta"] = current_names(out["meta"], recursive=False)
+    out["log"] = current_names(out["log"], recursive=False)
+    for k, v in out.get("results", {}).items():
+        if isinstance(v, Packing) and current_metadata(v.metadata).keys() != v.metadata.keys():
+            out["results"] = {**out["results"], k: replace(v, metadata=current_metadata(v.metadata))}
+    return out
 
 
 class Run:
@@ -216,7 +230,7 @@ class Run:
 
     # --------------------------------------------------------------- checkpoints
     def _resume(self) -> None:
-        st = load_checkpoint(self.checkpoint)
+        st = _current_names(load_checkpoint(self.checkpoint))
         if st["meta"] != self.meta:
             raise InputError(
                 f"{self.checkpoint}: checkpoint belongs to another run ({st['meta']}); remove it or change the path"
@@ -236,6 +250,7 @@ class Run:
     def start_after(self, stage: dict) -> None:
         """Continue from a :meth:`stage_dict` of a run whose first ``stage['phases']`` phases
         are this run's: those are skipped, the next one starts with its set-up."""
+        stage = _current_names(stage)
         self.engine = Engine.from_state_dict(stage["engine"])
         self.log = {k: list(v) for k, v in stage["log"].items()}
         self.resume_phase = int(stage["phases"])
@@ -307,9 +322,9 @@ class Run:
         lg["step"].append(self.engine.step)
         lg["time"].append(self.engine.time)
         lg["p_ratio"].append(c.pressure / target)
-        lg["phi"].append(c.phi)
-        lg["z"].append(c.z)
-        lg["zstar"].append(c.zstar)
+        lg["packing_fraction"].append(c.phi)
+        lg["coordination"].append(c.z)
+        lg["coordination_backbone"].append(c.zstar)
         lg["force_residual"].append(c.force_residual)
         lg["torque_residual"].append(c.torque_residual)
         lg["kinetic"].append(c.kinetic)
@@ -615,8 +630,8 @@ def _final_packing(run: Run, material: Material, c: Check, target: float, meta: 
     eng = run.engine
     meta = dict(meta)
     meta.update({
-        "steps": int(eng.step), "md_time": float(eng.time), "phi": c.phi, "z": c.z, "zstar": c.zstar,
-        "rattler_fraction": c.rattler_fraction, "residuals": {
+        "steps": int(eng.step), "md_time": float(eng.time), "packing_fraction": c.phi, "coordination": c.z,
+        "coordination_backbone": c.zstar, "rattler_fraction": c.rattler_fraction, "residuals": {
             "force": c.force_residual, "torque": c.torque_residual, "pressure": c.pressure / target - 1.0,
             "kinetic": float(c.kinetic)},
         "criteria": asdict(run.settings.criteria),
@@ -640,7 +655,7 @@ def compress_isotropic(packing: Packing, pressures, *, settings: Settings | None
     s = Settings() if settings is None else settings
     law = packing.material.law
     meta = {"compress": pressures, "n": packing.n, "settings": s.to_dict(),
-            "start_phi": packing.packing_fraction, "start_seed": packing.metadata.get("seed")}
+            "start_packing_fraction": packing.packing_fraction, "start_seed": packing.metadata.get("seed")}
     run = Run(None, s, progress=progress, checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
               final_frictionless=is_frictionless(law), meta=meta)
     if run.engine is None:

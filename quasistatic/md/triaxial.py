@@ -40,7 +40,7 @@ AXIAL = 2  # 0-based index of the axial axis (axis 3)
 LATERAL = (0, 1)
 
 #: columns added to the run log (one value per check, as the Run's own columns)
-FIELDS = ("kind", "eps_a", "eps_1", "eps_2", "eps_v", "q_p", "s1_p", "s2_p", "s3_p", "q_static_p", "n3_2", "n3_4",
+FIELDS = ("kind", "eps_a", "eps_1", "eps_2", "eps_v", "q_p", "s1_p", "s2_p", "s3_p", "q_static_p", "n2", "n4",
           "cpu_s")
 #: values of the "kind" column
 PREPARE, LOADING, HOLD = 0, 1, 2
@@ -178,7 +178,7 @@ def _row(eng: Engine, c: Check, kind: int, pressure: float, h0, mean_stress, fri
     return {"kind": kind, "eps_a": e[AXIAL], "eps_1": e[0], "eps_2": e[1], "eps_v": ev,
             "q_p": (d[AXIAL] - 0.5 * (d[0] + d[1])) / pressure, "s1_p": d[0] / pressure, "s2_p": d[1] / pressure,
             "s3_p": d[2] / pressure, "q_static_p": (sc[AXIAL] - 0.5 * (sc[0] + sc[1])) / pressure,
-            "n3_2": n2, "n3_4": n4}
+            "n2": n2, "n4": n4}
 
 
 def _loop(run: Run, name: str, pressure: float, stop, advance, max_steps: int, done: int, row, score=None):
@@ -227,7 +227,8 @@ def _state_packing(eng: Engine, meta: dict) -> Packing:
 
 
 def _equilibrium_meta(c: Check, targets, axes) -> dict:
-    return {"phi": c.phi, "z": c.z, "zstar": c.zstar, "rattler_fraction": c.rattler_fraction,
+    return {"packing_fraction": c.phi, "coordination": c.z, "coordination_backbone": c.zstar,
+            "rattler_fraction": c.rattler_fraction,
             "stress": np.asarray(c.stress).tolist(),
             "residuals": {"force": c.force_residual, "torque": c.torque_residual, "kinetic": float(c.kinetic),
                           "stress": max(abs(c.stress[a, a] / targets[a] - 1.0) for a in axes)}}
@@ -374,7 +375,8 @@ def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: flo
     Critical state: means over the window, q/P's standard deviation, the standard error of
     its mean (:func:`correlated_sem`) and the standard deviation of the smoothed curve there
     (``q_smooth_std``: the noise against which a maximum of the smoothed curve is judged).
-    ``phi_max``: the densest state of the loading (the end of contraction) and its ε_a.
+    ``packing_fraction_max``: the densest state of the loading (the end of contraction) and
+    its ε_a, ``eps_packing_fraction_max``.
     """
     r = loading_rows(record)
     ea = r["eps_a"]
@@ -383,11 +385,12 @@ def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: flo
     q = r["q_p"]
     qs = moving_average(q, ea, smooth)
     k = int(np.argmax(qs))
+    pf = r["packing_fraction"]
     out = {"n_rows": int(ea.size), "eps_a_max": float(ea[-1]), "q_peak_p": float(qs[k]), "eps_peak": float(ea[k]),
-           "phi_peak_deg": friction_angle(float(qs[k])), "ev_max": float(np.max(r["eps_v"])),
-           "ev_final": float(r["eps_v"][-1]), "phi_initial": float(r["phi"][0]), "smooth": smooth,
-           "phi_max": float(np.max(r["phi"])), "eps_phi_max": float(ea[int(np.argmax(r["phi"]))]),
-           "phi_at_peak": float(r["phi"][k])}
+           "friction_angle_peak_deg": friction_angle(float(qs[k])), "eps_v_max": float(np.max(r["eps_v"])),
+           "eps_v_final": float(r["eps_v"][-1]), "packing_fraction_initial": float(pf[0]), "smooth": smooth,
+           "packing_fraction_max": float(np.max(pf)), "eps_packing_fraction_max": float(ea[int(np.argmax(pf))]),
+           "packing_fraction_at_peak": float(pf[k])}
     lat = np.concatenate([r["s1_p"] - 1.0, r["s2_p"] - 1.0])
     win = np.maximum(np.abs(moving_average(r["s1_p"] - 1.0, ea, smooth)),
                      np.abs(moving_average(r["s2_p"] - 1.0, ea, smooth)))
@@ -406,9 +409,10 @@ def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: flo
         out["critical"] = {
             "window": [float(ea[cs][0]), float(ea[-1])], "q_p": float(qc.mean()), "q_p_std": float(qc.std()),
             "q_p_sem": sem, "correlation_length": ell, "q_smooth_std": float(qs[cs].std()),
-            "phi_deg": friction_angle(float(qc.mean())), "solid_fraction": float(r["phi"][cs].mean()),
-            "solid_fraction_std": float(r["phi"][cs].std()), "zstar": float(r["zstar"][cs].mean()),
-            "n3_2": float(np.nanmean(r["n3_2"][cs])), "n3_4": float(np.nanmean(r["n3_4"][cs])),
+            "friction_angle_critical_deg": friction_angle(float(qc.mean())),
+            "packing_fraction": float(pf[cs].mean()), "packing_fraction_std": float(pf[cs].std()),
+            "coordination_backbone": float(r["coordination_backbone"][cs].mean()),
+            "n2": float(np.nanmean(r["n2"][cs])), "n4": float(np.nanmean(r["n4"][cs])),
             "dilatancy": -slope,
         }
         out["peak_over_critical"] = float(qs[k] / qc.mean()) if qc.mean() > 0 else math.nan
@@ -636,14 +640,14 @@ def path_moduli(states, strains=None, *, sliding: str = "elastic") -> dict:
     """Tangent tensors of equilibrated states (the saved states of a triaxial test).
 
     Returns {"eps_a": (k,), "C11" … "C66": (k,) Pa (NaN where the tensor could not be
-    computed), "B", "G" (Voigt averages), "dq_deps_a", "dev_deps_a" (static triaxial
+    computed), "bulk_modulus", "shear_modulus" (Voigt averages, Pa), "dq_deps_a", "dev_deps_a" (static triaxial
     prediction), "n_sliding", "errors": list of messages or None}.  Off-diagonal components
     are the symmetric parts (C_ab + C_ba)/2 (with prestress C lacks major symmetry at O(σ)).
     """
     states = list(states)
     eps = [float(p.metadata.get("eps_a", math.nan)) for p in states] if strains is None else [float(e) for e in strains]
     out = {"eps_a": np.asarray(eps)}
-    names = list(VOIGT_COMPONENTS) + ["B", "G", "dq_deps_a", "dev_deps_a", "n_sliding"]
+    names = list(VOIGT_COMPONENTS) + ["bulk_modulus", "shear_modulus", "dq_deps_a", "dev_deps_a", "n_sliding"]
     for nm in names:
         out[nm] = np.full(len(states), math.nan)
     out["errors"] = []
@@ -657,7 +661,7 @@ def path_moduli(states, strains=None, *, sliding: str = "elastic") -> dict:
         cv = np.asarray(r.voigt)
         for nm, (a, b) in VOIGT_COMPONENTS.items():
             out[nm][k] = 0.5 * (cv[a, b] + cv[b, a])
-        out["B"][k], out["G"][k] = isotropic_projection(cv)
+        out["bulk_modulus"][k], out["shear_modulus"][k] = isotropic_projection(cv)
         out["dq_deps_a"][k], out["dev_deps_a"][k] = triaxial_response(cv, AXIAL)
         out["n_sliding"][k] = r.n_sliding
     return out
@@ -816,7 +820,8 @@ def tangent_check(packing: Packing, amplitudes=(1e-6, 1e-5, 1e-4), *, precision:
         res["dq_unload"].append((q_of(c_up) - q_of(c_back)) / (e_up - e_back))
         res["dev_unload"].append((v_up - v_back) / (e_up - e_back))
     ref = {"stress": np.asarray(c_ref.stress).tolist(), "lateral_targets": [float(targets[0]), float(targets[1])],
-           "phi": c_ref.phi, "z": c_ref.z, "zstar": c_ref.zstar, "n_sliding_static": int(r.n_sliding),
+           "packing_fraction": c_ref.phi, "coordination": c_ref.z, "coordination_backbone": c_ref.zstar,
+           "n_sliding_static": int(r.n_sliding),
            "n_contacts": c_ref.n_contacts, "force_residual": c_ref.force_residual}
     info = {"precision": precision, "inertia": inertia, "zeta": zeta, "sliding": sliding, "n": packing.n,
             "steps": work_steps(run.log), "cpu_seconds": _time.process_time() - t_cpu,
