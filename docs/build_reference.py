@@ -116,11 +116,6 @@ def _takes_value(action: argparse.Action) -> bool:
     return action.nargs != 0
 
 
-def _options(a: argparse.Action) -> list[str]:
-    """The option strings of today (a deprecated spelling, ``a.deprecated``, is not documented)."""
-    return [o for o in a.option_strings if o not in getattr(a, "deprecated", ())]
-
-
 def _usage(prog: str, parser: argparse.ArgumentParser) -> str:
     """One usage line built from the actions (independent of terminal width and Python version)."""
     parts = [prog]
@@ -131,8 +126,7 @@ def _usage(prog: str, parser: argparse.ArgumentParser) -> str:
         if not a.option_strings:
             positionals.append(_args_text(a) if not isinstance(a, argparse._SubParsersAction) else "COMMAND ...")
             continue
-        options = _options(a)
-        opt = options[0] if len(options) == 1 else max(options, key=len)
+        opt = a.option_strings[0] if len(a.option_strings) == 1 else max(a.option_strings, key=len)
         text = f"{opt} {_args_text(a)}" if _takes_value(a) else opt
         parts.append(text if a.required else f"[{text}]")
     return " ".join(parts[:1] + positionals + parts[1:])
@@ -174,7 +168,7 @@ def _argument_rows(parser: argparse.ArgumentParser, prog: str) -> list[str]:
         if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)) or a.help == argparse.SUPPRESS:
             continue
         if a.option_strings:
-            names = ", ".join(_options(a))
+            names = ", ".join(a.option_strings)
             arg = f"{names} {_args_text(a)}" if _takes_value(a) else names
             if a.choices is not None and a.metavar is not None:
                 arg += " {" + ",".join(str(c) for c in a.choices) + "}"
@@ -184,7 +178,8 @@ def _argument_rows(parser: argparse.ArgumentParser, prog: str) -> list[str]:
                 arg += " {" + ",".join(str(c) for c in a.choices) + "}"
         default = _default_text(a)
         rows.append(f"| {_code(arg)} | {_code(default) if default else ''} | {_escape(_help_text(a, prog))} |")
-    former = [f"{_code(o)} (now {_code('/'.join(_options(a)))})" for a in parser._actions
+    # former spellings of an option (cli._common.add_option): accepted, in no usage or table
+    former = [f"{_code(o)} (now {_code('/'.join(a.option_strings))})" for a in parser._actions
               for o in getattr(a, "deprecated", ())]
     if former:
         rows += ["", "Former spellings, still accepted until the next release with a deprecation warning on "

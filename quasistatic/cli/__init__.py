@@ -25,9 +25,7 @@ COMMANDS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ._common import ArgumentParser  # the subcommands' parsers are of its class too
-
-    parser = ArgumentParser(
+    parser = argparse.ArgumentParser(
         prog="quasistatic",
         description="Quasi-static analysis of granular packings: moduli, wave speeds, stability, texture.",
     )

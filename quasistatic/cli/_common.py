@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import copy
 import math
 import sys
 import warnings
@@ -20,21 +19,13 @@ DEPRECATED_UNTIL = "the next release"
 
 
 class StoreAction(argparse.Action):
-    """``store``, with some option strings kept as former spellings (``deprecated``): given
-    one, the command says once on stderr which spelling replaces it.  The former spellings
-    are left out of the help (:class:`HelpFormatter`) and of docs/cli.md."""
+    """argparse's ``store``, reached also by the former spellings of its option
+    (``deprecated``, registered by :func:`add_option`): given one, the command says once on
+    stderr which spelling replaces it."""
 
     def __init__(self, option_strings, dest, deprecated=(), **kwargs):
         super().__init__(option_strings, dest, **kwargs)
         self.deprecated = tuple(deprecated)
-        bad = [o for o in self.deprecated if o not in option_strings or o == option_strings[0]]
-        if bad:  # pragma: no cover - a mistake in a parser definition
-            raise ValueError(f"deprecated spellings {bad} must be later option strings of {option_strings}")
-
-    @property
-    def current(self) -> str:
-        """The option strings of today, e.g. "-o/--output"."""
-        return "/".join(o for o in self.option_strings if o not in self.deprecated)
 
     def __call__(self, parser, namespace, values, option_string=None):
         if option_string in self.deprecated:
@@ -42,31 +33,26 @@ class StoreAction(argparse.Action):
             if option_string not in told:
                 told.add(option_string)
                 print(f"{parser.prog}: warning: {option_string} is deprecated and will be removed in "
-                      f"{DEPRECATED_UNTIL}; use {self.current}", file=sys.stderr)
+                      f"{DEPRECATED_UNTIL}; use {'/'.join(self.option_strings)}", file=sys.stderr)
         setattr(namespace, self.dest, values)
 
 
-class HelpFormatter(argparse.HelpFormatter):
-    """argparse's help without the deprecated spellings of :class:`StoreAction` options."""
-
-    def _format_action_invocation(self, action):
-        old = getattr(action, "deprecated", ())
-        if old:
-            action = copy.copy(action)
-            action.option_strings = [o for o in action.option_strings if o not in old]
-        return super()._format_action_invocation(action)
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """The parser of the command and of its subcommands: :class:`HelpFormatter` by default."""
-
-    def __init__(self, *args, formatter_class=HelpFormatter, **kwargs):
-        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+def add_option(parser, *option_strings, former=(), **kwargs) -> argparse.Action:
+    """``parser.add_argument(*option_strings, **kwargs)`` that the ``former`` spellings reach
+    too, for one release (:class:`StoreAction`).  They are registered with the parser only,
+    not as option strings of the action, so that no help, usage line, error message or
+    docs/cli.md shows them."""
+    action = parser.add_argument(*option_strings, action=StoreAction, deprecated=former, **kwargs)
+    for old in former:
+        if old in parser._option_string_actions:  # pragma: no cover - a mistake in a parser definition
+            raise ValueError(f"{parser.prog}: {old} is an option already")
+        parser._option_string_actions[old] = action
+    return action
 
 
-def add_output_option(parser, *, deprecated=(), **kwargs) -> None:
-    """``-o/--output`` (with ``kwargs`` of add_argument), ``deprecated`` its former spellings."""
-    parser.add_argument("-o", "--output", *deprecated, action=StoreAction, deprecated=deprecated, **kwargs)
+def add_output_option(parser, *, former=(), **kwargs) -> None:
+    """``-o/--output`` (with ``kwargs`` of add_argument), ``former`` its former spellings."""
+    add_option(parser, "-o", "--output", former=former, **kwargs)
 
 
 def add_packing_arguments(parser, *, metavar: str = "FILE",
@@ -89,8 +75,7 @@ def add_reader_options(p, former_index: tuple = ()) -> None:
     add_law_option(p, "the law stored in a quasistatic file, else glass hertz-mindlin:E=70e9,nu=0.3,mu=0.3")
     p.add_argument("--density", type=float, default=None, metavar="RHO",
                    help="solid density, kg/m3 (default: from the file, else 2500)")
-    p.add_argument("--index", *former_index, dest="index", type=int, default=None, metavar="K", action=StoreAction,
-                   deprecated=former_index,
+    add_option(p, "--index", former=former_index, dest="index", type=int, default=None, metavar="K",
                    help="state K of the file: of a quasistatic file's series (default: its /packing), or frame K of "
                         "a multi-frame file (default: the last); negative from the end")
     p.add_argument("--timestep", type=int, default=None, help="LAMMPS dump: the frame of this timestep")

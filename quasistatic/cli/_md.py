@@ -51,10 +51,10 @@ def add_run_arguments(parser) -> None:
 
 def add_inertia_number(parser, help: str, default=None, former=("--inertia",)) -> None:
     """``--inertia-number I``: a rate as an inertia number (``former``: its former spellings)."""
-    from ._common import StoreAction
+    from ._common import add_option
 
-    parser.add_argument("--inertia-number", *former, dest="inertia_number", type=float, default=default,
-                        action=StoreAction, deprecated=former, metavar="I", help=help)
+    add_option(parser, "--inertia-number", former=former, dest="inertia_number", type=float, default=default,
+               metavar="I", help=help)
 
 
 def checkpoint_path(args, *, announce: bool = True) -> Path:

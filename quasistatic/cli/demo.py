@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="random seed of the initial granular gas")
     p.add_argument("--pressure", type=float, default=1e4, help="confining pressure in Pa (default 1e4)")
     p.add_argument("--states", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
-    add_output_option(p, deprecated=("--out",), default="demo-out", metavar="DIR",
+    add_output_option(p, former=("--out",), default="demo-out", metavar="DIR",
                       help="folder for the packings and the report (default demo-out)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--no-report", dest="report", action="store_false",

@@ -16,7 +16,7 @@ from ..contacts import coordination, find_contacts
 from ..equilibrium import equilibrium_report
 from ..laws import is_frictionless
 from ..packing import Packing
-from ._common import StoreAction, add_packing_arguments, print_json, read_packing, table
+from ._common import add_option, add_packing_arguments, print_json, read_packing, table
 
 #: Residual (max net force and torque, relative) below which a packing is called in equilibrium.
 EQUILIBRIUM_TOLERANCE = 1e-4
@@ -24,10 +24,10 @@ EQUILIBRIUM_TOLERANCE = 1e-4
 
 def add_equilibrium_tolerance(p) -> None:
     """``--equilibrium-tolerance`` (former spelling ``--tolerance``) of ``info`` and ``convert``."""
-    p.add_argument("--equilibrium-tolerance", "--tolerance", dest="equilibrium_tolerance", type=float,
-                   default=EQUILIBRIUM_TOLERANCE, action=StoreAction, deprecated=("--tolerance",), metavar="TOL",
-                   help="residual (max net force and torque, relative) below which the packing is in equilibrium "
-                        f"(default {EQUILIBRIUM_TOLERANCE:g})")
+    add_option(p, "--equilibrium-tolerance", former=("--tolerance",), dest="equilibrium_tolerance", type=float,
+               default=EQUILIBRIUM_TOLERANCE, metavar="TOL",
+               help="residual (max net force and torque, relative) below which the packing is in equilibrium "
+                    f"(default {EQUILIBRIUM_TOLERANCE:g})")
 
 
 def summary(packing: Packing, tolerance: float = EQUILIBRIUM_TOLERANCE) -> dict:

@@ -9,7 +9,7 @@ from ..equilibrium import equilibrium_report
 from ..errors import EquilibriumError, InputError
 from ..reduction import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
 from ._common import (
-    StoreAction, add_packing_arguments, add_stiffness_options, missing_forces_hint, print_json, read_packing,
+    add_option, add_packing_arguments, add_stiffness_options, missing_forces_hint, print_json, read_packing,
 )
 
 #: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
@@ -27,10 +27,10 @@ def add_parser(sub) -> None:
                    help=f"auto (default): CHOLMOD up to {AMG_ABOVE} reduced unknowns, multigrid CG above "
                         f"(block-Jacobi CG above {JACOBI_ABOVE} without pyamg); cholmod, splu (SciPy SuperLU), "
                         "cg (best preconditioner available), cg-amg, cg-jacobi")
-    p.add_argument("--cg-tolerance", "--tolerance", dest="cg_tolerance", type=float, default=ITERATIVE_TOLERANCE,
-                   action=StoreAction, deprecated=("--tolerance",), metavar="TOL",
-                   help=f"relative residual of the iterative (CG) solves (default {ITERATIVE_TOLERANCE:g}: "
-                        "B and G within 1e-6 of the direct solution)")
+    add_option(p, "--cg-tolerance", former=("--tolerance",), dest="cg_tolerance", type=float,
+               default=ITERATIVE_TOLERANCE, metavar="TOL",
+               help=f"relative residual of the iterative (CG) solves (default {ITERATIVE_TOLERANCE:g}: "
+                    "B and G within 1e-6 of the direct solution)")
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
     p.add_argument("--allow-unbalanced", action="store_true",

@@ -12,7 +12,7 @@ def add_parser(sub) -> None:
                                    "V_S, texture; V_P and V_S against P with power-law fits; moduli against z* "
                                    "and Phi; stability; classification; provenance (docs/report.md).")
     p.add_argument("folder", metavar="DIR", help="folder of quasistatic HDF5 files (e.g. from quasistatic study)")
-    add_output_option(p, deprecated=("--out",), default=None, metavar="FILE",
+    add_output_option(p, former=("--out",), default=None, metavar="FILE",
                       help="report file (default DIR/report.md)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)

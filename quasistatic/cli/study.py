@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
     p.add_argument("--states", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
     p.add_argument("--pressures", default="1e4,1e5,1e6,1e7,1e8",
                    help="increasing pressures in Pa, comma-separated; the first is the preparation pressure")
-    add_output_option(p, deprecated=("--out",), required=True, metavar="DIR", help="output folder")
+    add_output_option(p, former=("--out",), required=True, metavar="DIR", help="output folder")
     p.add_argument("--md-progress", action="store_true", help="also show the MD progress lines")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
