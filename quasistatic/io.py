@@ -18,9 +18,9 @@ killed writers and turns a full disk into OutputError).  A file that is not ours
 truncated, has a newer schema or a malformed attribute raises :class:`FileFormatError`
 naming the file.  Files of schema version 1 name some quantities otherwise (``phi``,
 ``zstar`` ...): their MD metadata, log columns and results are read under the names of
-today (:mod:`quasistatic.vocabulary`).  The CLI checks its outputs with :func:`guard_outputs` (never an input,
-never a file of another kind) and locks those of long runs with :func:`output_lock`
-(docs/hdf5.md, docs/reliability.md).
+today (:mod:`quasistatic.vocabulary`).  The CLI checks its outputs with
+:func:`guard_outputs` (never an input, never a file of another kind) and locks those of
+long runs with :func:`output_lock` (docs/hdf5.md, docs/reliability.md).
 """
 
 from __future__ import annotations

@@ -42,9 +42,9 @@ STABILITY_MAX_GRAINS = 5000
 CLASSIFY_PRESSURE = 1e4
 #: Reference pressure (Pa) of the power-law prefactors: V = a (P / P_REF)^b.
 P_REF = 1e4
-#: The quantities of a report row, under the names of ``quasistatic moduli --json``.
-QUANTITIES = ("packing_fraction", "coordination_backbone", "rattler_fraction", "bulk_modulus", "shear_modulus",
-              "wave_speed_p", "wave_speed_s")
+#: The moduli and wave speeds of a report row (NaN for a packing without moduli), under the
+#: names of ``quasistatic moduli --json`` as all its quantities.
+MODULI = ("bulk_modulus", "shear_modulus", "wave_speed_p", "wave_speed_s")
 SPEEDS = ("wave_speed_p", "wave_speed_s")
 
 
@@ -253,13 +253,14 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
             eq = equilibrium_report(st)
             try:
                 res = elastic_tensor(st)
-                row = {q: getattr(res, q) for q in ("pressure", *QUANTITIES)} | {"moduli_note": ""}
+                row = {q: getattr(res, q) for q in ("pressure", "packing_fraction", "coordination_backbone",
+                                                    "rattler_fraction", *MODULI)} | {"moduli_note": ""}
             except StiffnessError as exc:
                 # an unstable or floppy equilibrium has no tangent moduli: say so, go on
                 res = None
                 row = {"pressure": eq.pressure, "packing_fraction": pk.packing_fraction,
                        "coordination_backbone": st.coordination_backbone, "rattler_fraction": eq.rattler_fraction,
-                       **dict.fromkeys(QUANTITIES[3:], math.nan),
+                       **dict.fromkeys(MODULI, math.nan),
                        "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
                 _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
             target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", row["pressure"]))

@@ -277,6 +277,18 @@ def test_deprecated_spelling_parses_as_the_new_one_and_says_so_once(old, new, ca
     assert len(_deprecation_lines(capsys.readouterr().err)) == len(formers)
 
 
+def test_former_spellings_are_in_no_help_or_error(capsys):
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for old, new in DEPRECATED:
+        text = sub.choices[old[0]].format_help()
+        for w in (w for w in old if w not in new and w.startswith("--")):
+            assert not re.search(rf"{w}\b(?!-)", text), (old[0], w)
+    with pytest.raises(SystemExit):  # argparse's own errors exit from the parser
+        main(["study", "--n", "20"])
+    assert capsys.readouterr().err.strip().endswith("the following arguments are required: -o/--output")
+
+
 def test_every_deprecated_spelling_is_tested():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
@@ -320,6 +332,12 @@ def test_deprecated_spellings_run(lattice_file, tmp_path, capsys):
     (folder / "fcc.h5").write_bytes(lattice_file.read_bytes())
     _, err = _run(["report", str(folder), "--quiet", "--out", str(tmp_path / "r.md")], capsys)
     assert len(_deprecation_lines(err)) == 1 and (tmp_path / "r.md").is_file() and (tmp_path / "r.json").is_file()
+    # a study whose file is there already: found, not recomputed (no MD)
+    (folder / "A_seed1.h5").write_bytes(lattice_file.read_bytes())
+    study = ["study", "--n", "20", "--seeds", "1", "--states", "A", "--pressures", "1e4", "--quiet"]
+    out, err = _run([*study, "--out", str(folder)], capsys)
+    assert len(_deprecation_lines(err)) == 1 and out == _run([*study, "-o", str(folder)], capsys)[0]
+    assert out.startswith("1 file(s) in")
 
 
 # -- the reader options of every command -------------------------------------------------------------------

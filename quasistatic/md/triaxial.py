@@ -640,8 +640,9 @@ def path_moduli(states, strains=None, *, sliding: str = "elastic") -> dict:
     """Tangent tensors of equilibrated states (the saved states of a triaxial test).
 
     Returns {"eps_a": (k,), "C11" … "C66": (k,) Pa (NaN where the tensor could not be
-    computed), "bulk_modulus", "shear_modulus" (Voigt averages, Pa), "dq_deps_a", "dev_deps_a" (static triaxial
-    prediction), "n_sliding", "errors": list of messages or None}.  Off-diagonal components
+    computed), "bulk_modulus", "shear_modulus" (Voigt averages, Pa), "dq_deps_a",
+    "dev_deps_a" (static triaxial prediction), "n_sliding", "errors": list of messages or
+    None}.  Off-diagonal components
     are the symmetric parts (C_ab + C_ba)/2 (with prestress C lacks major symmetry at O(σ)).
     """
     states = list(states)
