@@ -243,7 +243,8 @@ def validate(args) -> int:
     zs, phi = t["coordination_backbone"], t["packing_fraction"]
     dz, dphi = zs.max() - zs.min(), phi.max() - phi.min()
     print(f"residual correlation {sm.cov[0, 1] / (sm.rmse[0] * sm.rmse[1]):.2f}; over the table's ranges "
-          f"(z* {dz:.2f}, Phi {dphi:.3f}) z* moves ln g by {sm.coef[1, 0] * dz:+.2f}, Phi by {sm.coef[2, 0] * dphi:+.3f}")
+          f"(z* {dz:.2f}, Phi {dphi:.3f}) z* moves ln g by {sm.coef[1, 0] * dz:+.2f}, "
+          f"Phi by {sm.coef[2, 0] * dphi:+.3f}")
     for lv in t.pressure_levels:
         m = t.level_mask(lv)
         for s in STATES:

@@ -395,7 +395,8 @@ def load_or_make_dense_path(n: int, seed: int = 1, cache=DEFAULT_CACHE, log=prin
         log(f"  compress_isotropic of the dense N={n} packing through {len(DENSE_PATH_PRESSURES)} pressures ...")
         states = compress_isotropic(start, DENSE_PATH_PRESSURES, progress=False)
         save(path, states[-1], series=states, labels=[f"{p:.6g}" for p in DENSE_PATH_PRESSURES])
-        log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = " + ", ".join(f"{p.metadata['coordination_backbone']:.3f}" for p in states))
+        log(f"  path: {time.process_time() - t0:.0f} CPU s; z* = "
+            + ", ".join(f"{p.metadata['coordination_backbone']:.3f}" for p in states))
     return load_series(path)
 
 

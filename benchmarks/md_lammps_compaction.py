@@ -540,14 +540,16 @@ def markdown(doc: dict) -> str:
                   + (f"compaction done at step {pr['compacted_step']}" if pr["compacted_step"] else "compaction not done")
                   + f"); at the end max |ΣF| / ⟨F_N⟩ = {pr['force_residual']:.1e}, torque "
                   f"{pr['torque_residual']:.1e}, P/P* − 1 = {pr['pressure_error']:.1e}, E_kin/E_el = {pr['kinetic']:.1e} "
-                  f"(min {pr['kinetic_min_last_half']:.1e} over the second half of the run); Φ = {pr['packing_fraction']:.5f}; "
+                  f"(min {pr['kinetic_min_last_half']:.1e} over the second half of the run); "
+                  f"Φ = {pr['packing_fraction']:.5f}; "
                   + (f"force, torque and pressure criteria held from step {pr['static_step']} on." if pr["static_step"]
                      else "force, torque and pressure criteria not all held at the end.")]
         for o in doc["runs"]:
             ms = o.get("milestones")
             if o["code"] != "quasistatic" or not ms or (o["state"], o["n"], o["seed"]) != (pr["state"], pr["n"], pr["seed"]):
                 continue
-            below = [x for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6) if x <= pr["packing_fraction"] and ms.get(f"phi_{x:g}")]
+            below = [x for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6)
+                     if x <= pr["packing_fraction"] and ms.get(f"phi_{x:g}")]
             lines += ["", f"Ours on the same gas: " + (f"Φ ≥ {below[-1]:g} at step {ms[f'phi_{below[-1]:g}']}, " if below else "")
                       + f"compaction done at step {ms['compact_end']}, every criterion met at step {o['steps']}."]
     for r in lm[:2]:

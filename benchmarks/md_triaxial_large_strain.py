@@ -83,7 +83,8 @@ def report(rows: list[dict], start: float) -> list[str]:
             f"{r['q_peak_p']:.3f} | {r['eps_peak']:.3f} | {r['packing_fraction_at_peak']:.4f} | "
             f"{r['packing_fraction_max']:.4f} ({r['eps_packing_fraction_max']:.3f}) | "
             f"{c['q_p']:.3f} ± {c['q_p_sem']:.3f} | {c['correlation_length']:.3f} | "
-            f"{c['friction_angle_critical_deg']:.2f} | {c['packing_fraction']:.4f} | {c['coordination_backbone']:.3f} | "
+            f"{c['friction_angle_critical_deg']:.2f} | {c['packing_fraction']:.4f} | "
+            f"{c['coordination_backbone']:.3f} | "
             f"{c['n2']:.4f} | "
             f"{c['dilatancy']:+.3f} | {r['excess_relative']:+.1%} | {r['excess_in_smooth_std']:.1f} | "
             f"{r['steps']} | {cpu} |")

@@ -132,7 +132,8 @@ def cmd_report(args) -> int:
                      f"{s['eps_peak']:.3f} | {c.get('q_p', np.nan):.3f} ± {c.get('q_p_std', np.nan):.3f} | "
                      f"{ell:.3f} | {se:.3f} | {c.get('friction_angle_critical_deg', np.nan):.2f} | "
                      f"{c.get('packing_fraction', np.nan):.4f} | "
-                     f"{c.get('coordination_backbone', np.nan):.3f} | {c.get('dilatancy', np.nan):+.3f} | {r['steps']} | "
+                     f"{c.get('coordination_backbone', np.nan):.3f} | {c.get('dilatancy', np.nan):+.3f} | "
+                     f"{r['steps']} | "
                      f"{r['cpu_s']:.0f} | {r['load_start']:.1f} |")
     out = RESULTS / "md_triaxial_rate.md"
     with io.atomic_path(out) as tmp:
