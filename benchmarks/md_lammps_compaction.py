@@ -600,8 +600,9 @@ def main(argv=None) -> int:
                       flush=True)
                 with open(runs_file, "a") as f:
                     f.write(json.dumps(r) + "\n")
-    from quasistatic.vocabulary import current_names  # runs recorded earlier: phi, z_backbone
+    from quasistatic.vocabulary import current_names
 
+    # runs recorded earlier name some quantities otherwise (phi, z_backbone): read under today's names
     runs = [current_names(json.loads(x)) for x in runs_file.read_text().splitlines() if x.strip()] \
         if runs_file.exists() else []
     for r in runs:  # runs recorded before the static step was computed: from their saved log

@@ -24,8 +24,9 @@ def main(argv=None) -> int:
     ap.add_argument("--jsonl", default=str(HERE / "md_prepare.jsonl"))
     ap.add_argument("--out", default=str(HERE / "md_path.png"))
     args = ap.parse_args(argv)
-    from quasistatic.vocabulary import current_names  # records of earlier versions: phi, zstar
+    from quasistatic.vocabulary import current_names
 
+    # records of earlier versions name some quantities otherwise (phi, zstar): read under today's names
     recs = [current_names(json.loads(x)) for x in Path(args.jsonl).read_text().splitlines() if x.strip()]
     recs = [r for r in recs if r.get("path")]
     if not recs:

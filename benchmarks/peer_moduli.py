@@ -443,8 +443,9 @@ def main(argv=None) -> int:
     ap.add_argument("--report", action="store_true", help="rebuild the Markdown from the JSON (and notes) only")
     args = ap.parse_args(argv)
     if args.report:
-        from quasistatic.vocabulary import current_names  # a record of earlier versions: phi, z_backbone
+        from quasistatic.vocabulary import current_names
 
+        # a record of earlier versions names some quantities otherwise (phi, z_backbone)
         write(current_names(json.loads(Path(args.out).with_suffix(".json").read_text())), Path(args.out))
         return 0
     peers = [p.strip() for p in args.peers.split(",") if p.strip()]

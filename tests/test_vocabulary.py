@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from quasistatic import io
-from quasistatic.cli import build_parser, main
 from quasistatic.classify import REFERENCE_PATH, ReferenceTable, classify
+from quasistatic.cli import build_parser, main
 from quasistatic.lattices import lattice
 from quasistatic.md.comparison import compare_triaxial
 from quasistatic.md.triaxial import LOADING, triaxial_summary

@@ -13,7 +13,6 @@ from ..io import strict_dumps
 from ..laws import parse_law
 from ..packing import Packing
 
-
 #: The release that removes the deprecated spellings of options.
 DEPRECATED_UNTIL = "the next release"
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from ._common import add_output_option
 
 
