@@ -178,6 +178,12 @@ def _argument_rows(parser: argparse.ArgumentParser, prog: str) -> list[str]:
                 arg += " {" + ",".join(str(c) for c in a.choices) + "}"
         default = _default_text(a)
         rows.append(f"| {_code(arg)} | {_code(default) if default else ''} | {_escape(_help_text(a, prog))} |")
+    # former spellings of an option (cli._common.add_option): accepted, in no usage or table
+    former = [f"{_code(o)} (now {_code('/'.join(a.option_strings))})" for a in parser._actions
+              for o in getattr(a, "deprecated", ())]
+    if former:
+        rows += ["", "Former spellings, still accepted until the next release with a deprecation warning on "
+                 "stderr: " + ", ".join(former) + "."]
     return rows if len(rows) > 2 else []
 
 

@@ -83,13 +83,14 @@ CASES = [
     ("prepare-zeta-nan", ["prepare", "--zeta", "nan", "--n", "20", "-o", "OUT"], ["--zeta must lie in"]),
     ("prepare-dt-fraction", ["prepare", "--dt-fraction", "0.9", "--n", "20", "-o", "OUT"],
      ["--dt-fraction must lie in (0, 0.5]"]),
-    ("prepare-inertia", ["prepare", "--inertia", "0", "--n", "20", "-o", "OUT"], ["--inertia must lie in (0, 1]"]),
+    ("prepare-inertia", ["prepare", "--inertia-number", "0", "--n", "20", "-o", "OUT"],
+     ["--inertia-number must lie in (0, 1]"]),
     ("prepare-max-inertial-times", ["prepare", "--max-inertial-times", "-3", "--n", "20", "-o", "OUT"],
      ["--max-inertial-times must lie in"]),
     ("prepare-checkpoint-interval", ["prepare", "--checkpoint-interval", "nan", "--n", "20", "-o", "OUT"],
      ["--checkpoint-interval", "seconds >= 0"]),
-    ("compress-inertia", ["compress", "IN", "--pressures", "1e6", "--inertia", "-1", "-o", "OUT"],
-     ["--inertia must lie in (0, 1]"]),
+    ("compress-inertia", ["compress", "IN", "--pressures", "1e6", "--inertia-number", "-1", "-o", "OUT"],
+     ["--inertia-number must lie in (0, 1]"]),
     ("law-duplicate-key", ["moduli", "IN", "--law", "hertz-mindlin:E=70e9,E=1e9"], ["--law", "E given twice"]),
     ("pressures-empty-item", ["compress", "IN", "--pressures", "1e5,,1e6", "-o", "OUT"],
      ["--pressures", "empty item"]),
@@ -352,6 +353,7 @@ def test_broken_pipe_exits_quietly(files, argv, lines):
     assert r.stderr == ""  # no traceback, no "Exception ignored ... BrokenPipeError"
 
 
+@pytest.mark.filterwarnings("ignore:a warning of other code")  # shown in Python's format, as it should
 def test_library_warnings_are_one_line(tmp_path, capsys):
     """A warning of the library (here the classifier extrapolating) reaches the user as one line."""
     import warnings

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 #: columns a triaxial test adds to the run log (one value per check, as the Run's own columns)
-FIELDS = ("kind", "eps_a", "eps_1", "eps_2", "eps_v", "q_p", "s1_p", "s2_p", "s3_p", "q_static_p", "n3_2", "n3_4",
+FIELDS = ("kind", "eps_a", "eps_1", "eps_2", "eps_v", "q_p", "s1_p", "s2_p", "s3_p", "q_static_p", "n2", "n4",
           "cpu_s")
 #: values of the "kind" column
 PREPARE, LOADING, HOLD = 0, 1, 2
@@ -116,7 +116,8 @@ def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: flo
     Critical state: means over the window, q/P's standard deviation, the standard error of
     its mean (:func:`correlated_sem`) and the standard deviation of the smoothed curve there
     (``q_smooth_std``: the noise against which a maximum of the smoothed curve is judged).
-    ``phi_max``: the densest state of the loading (the end of contraction) and its ε_a.
+    ``packing_fraction_max``: the densest state of the loading (the end of contraction) and
+    its ε_a, ``eps_packing_fraction_max``.
     """
     r = loading_rows(record)
     ea = r["eps_a"]
@@ -125,11 +126,12 @@ def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: flo
     q = r["q_p"]
     qs = moving_average(q, ea, smooth)
     k = int(np.argmax(qs))
+    pf = r["packing_fraction"]
     out = {"n_rows": int(ea.size), "eps_a_max": float(ea[-1]), "q_peak_p": float(qs[k]), "eps_peak": float(ea[k]),
-           "phi_peak_deg": friction_angle(float(qs[k])), "ev_max": float(np.max(r["eps_v"])),
-           "ev_final": float(r["eps_v"][-1]), "phi_initial": float(r["phi"][0]), "smooth": smooth,
-           "phi_max": float(np.max(r["phi"])), "eps_phi_max": float(ea[int(np.argmax(r["phi"]))]),
-           "phi_at_peak": float(r["phi"][k])}
+           "friction_angle_peak_deg": friction_angle(float(qs[k])), "eps_v_max": float(np.max(r["eps_v"])),
+           "eps_v_final": float(r["eps_v"][-1]), "packing_fraction_initial": float(pf[0]), "smooth": smooth,
+           "packing_fraction_max": float(np.max(pf)), "eps_packing_fraction_max": float(ea[int(np.argmax(pf))]),
+           "packing_fraction_at_peak": float(pf[k])}
     lat = np.concatenate([r["s1_p"] - 1.0, r["s2_p"] - 1.0])
     win = np.maximum(np.abs(moving_average(r["s1_p"] - 1.0, ea, smooth)),
                      np.abs(moving_average(r["s2_p"] - 1.0, ea, smooth)))
@@ -148,9 +150,10 @@ def triaxial_summary(record: dict, *, smooth: float = 0.01, critical_window: flo
         out["critical"] = {
             "window": [float(ea[cs][0]), float(ea[-1])], "q_p": float(qc.mean()), "q_p_std": float(qc.std()),
             "q_p_sem": sem, "correlation_length": ell, "q_smooth_std": float(qs[cs].std()),
-            "phi_deg": friction_angle(float(qc.mean())), "solid_fraction": float(r["phi"][cs].mean()),
-            "solid_fraction_std": float(r["phi"][cs].std()), "zstar": float(r["zstar"][cs].mean()),
-            "n3_2": float(np.nanmean(r["n3_2"][cs])), "n3_4": float(np.nanmean(r["n3_4"][cs])),
+            "friction_angle_critical_deg": friction_angle(float(qc.mean())),
+            "packing_fraction": float(pf[cs].mean()), "packing_fraction_std": float(pf[cs].std()),
+            "coordination_backbone": float(r["coordination_backbone"][cs].mean()),
+            "n2": float(np.nanmean(r["n2"][cs])), "n4": float(np.nanmean(r["n4"][cs])),
             "dilatancy": -slope,
         }
         out["peak_over_critical"] = float(qs[k] / qc.mean()) if qc.mean() > 0 else math.nan

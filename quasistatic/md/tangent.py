@@ -35,14 +35,15 @@ def path_moduli(states, strains=None, *, sliding: str = "elastic") -> dict:
     """Tangent tensors of equilibrated states (the saved states of a triaxial test).
 
     Returns {"eps_a": (k,), "C11" … "C66": (k,) Pa (NaN where the tensor could not be
-    computed), "B", "G" (Voigt averages), "dq_deps_a", "dev_deps_a" (static triaxial
-    prediction), "n_sliding", "errors": list of messages or None}.  Off-diagonal components
+    computed), "bulk_modulus", "shear_modulus" (Voigt averages, Pa), "dq_deps_a",
+    "dev_deps_a" (static triaxial prediction), "n_sliding", "errors": list of messages or
+    None}.  Off-diagonal components
     are the symmetric parts (C_ab + C_ba)/2 (with prestress C lacks major symmetry at O(σ)).
     """
     states = list(states)
     eps = [float(p.metadata.get("eps_a", math.nan)) for p in states] if strains is None else [float(e) for e in strains]
     out = {"eps_a": np.asarray(eps)}
-    names = list(VOIGT_COMPONENTS) + ["B", "G", "dq_deps_a", "dev_deps_a", "n_sliding"]
+    names = list(VOIGT_COMPONENTS) + ["bulk_modulus", "shear_modulus", "dq_deps_a", "dev_deps_a", "n_sliding"]
     for nm in names:
         out[nm] = np.full(len(states), math.nan)
     out["errors"] = []
@@ -56,7 +57,7 @@ def path_moduli(states, strains=None, *, sliding: str = "elastic") -> dict:
         cv = np.asarray(r.voigt)
         for nm, (a, b) in VOIGT_COMPONENTS.items():
             out[nm][k] = 0.5 * (cv[a, b] + cv[b, a])
-        out["B"][k], out["G"][k] = isotropic_projection(cv)
+        out["bulk_modulus"][k], out["shear_modulus"][k] = isotropic_projection(cv)
         out["dq_deps_a"][k], out["dev_deps_a"][k] = triaxial_response(cv, AXIAL)
         out["n_sliding"][k] = r.n_sliding
     return out
@@ -214,7 +215,8 @@ def tangent_check(packing: Packing, amplitudes=(1e-6, 1e-5, 1e-4), *, precision:
         res["dq_unload"].append((q_of(c_up) - q_of(c_back)) / (e_up - e_back))
         res["dev_unload"].append((v_up - v_back) / (e_up - e_back))
     ref = {"stress": np.asarray(c_ref.stress).tolist(), "lateral_targets": [float(targets[0]), float(targets[1])],
-           "phi": c_ref.phi, "z": c_ref.z, "zstar": c_ref.zstar, "n_sliding_static": int(r.n_sliding),
+           "packing_fraction": c_ref.phi, "coordination": c_ref.z, "coordination_backbone": c_ref.zstar,
+           "n_sliding_static": int(r.n_sliding),
            "n_contacts": c_ref.n_contacts, "force_residual": c_ref.force_residual}
     info = {"precision": precision, "inertia": inertia, "zeta": zeta, "sliding": sliding, "n": packing.n,
             "steps": work_steps(run.log), "cpu_seconds": _time.process_time() - t_cpu,

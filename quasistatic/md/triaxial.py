@@ -136,7 +136,7 @@ def _row(eng: Engine, c: Check, kind: int, pressure: float, h0, mean_stress, fri
     return {"kind": kind, "eps_a": e[AXIAL], "eps_1": e[0], "eps_2": e[1], "eps_v": ev,
             "q_p": (d[AXIAL] - 0.5 * (d[0] + d[1])) / pressure, "s1_p": d[0] / pressure, "s2_p": d[1] / pressure,
             "s3_p": d[2] / pressure, "q_static_p": (sc[AXIAL] - 0.5 * (sc[0] + sc[1])) / pressure,
-            "n3_2": n2, "n3_4": n4}
+            "n2": n2, "n4": n4}
 
 
 def _loop(run: Run, name: str, pressure: float, stop, advance, max_steps: int, done: int, row, score=None):
@@ -185,7 +185,8 @@ def _state_packing(eng: Engine, meta: dict) -> Packing:
 
 
 def _equilibrium_meta(c: Check, targets, axes) -> dict:
-    return {"phi": c.phi, "z": c.z, "zstar": c.zstar, "rattler_fraction": c.rattler_fraction,
+    return {"packing_fraction": c.phi, "coordination": c.z, "coordination_backbone": c.zstar,
+            "rattler_fraction": c.rattler_fraction,
             "stress": np.asarray(c.stress).tolist(),
             "residuals": {"force": c.force_residual, "torque": c.torque_residual, "kinetic": float(c.kinetic),
                           "stress": max(abs(c.stress[a, a] / targets[a] - 1.0) for a in axes)}}
