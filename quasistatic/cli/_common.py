@@ -9,7 +9,6 @@ import warnings
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import strict_dumps
 from ..laws import parse_law
 from ..packing import Packing
 
@@ -176,6 +175,8 @@ def add_law_option(parser, help_default: str = "the law stored in the file") -> 
 
 def print_json(obj) -> None:
     """One strict-JSON object on stdout (NaN and infinities as null)."""
+    from ..io import strict_dumps  # h5py: only when a command prints JSON
+
     sys.stdout.write(strict_dumps(obj, indent=2) + "\n")
 
 

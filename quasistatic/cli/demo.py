@@ -14,9 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-from ..elasticity import elastic_tensor
-from ..equilibrium import equilibrium_report
-from ..io import save
 from ._common import add_output_option, table
 
 STATES = ("A", "B", "C", "D")
@@ -40,6 +37,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..elasticity import elastic_tensor
+    from ..equilibrium import equilibrium_report
+    from ..io import save
     from ..md import prepare_state  # imports numba: only here
 
     states = [s.strip().upper() for s in args.states.split(",") if s.strip()]

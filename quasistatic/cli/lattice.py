@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from ..io import guard_output, save
 from ..lattices import LATTICES, lattice
 from ..packing import Material
 
@@ -25,6 +24,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..io import guard_output, save
+
     guard_output(args.output, kind="hdf5")
     pk = lattice(args.kind, args.cells, args.diameter, args.overlap, MATERIALS[args.material](),
                  primitive=args.primitive)

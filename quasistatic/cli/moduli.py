@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..elasticity import elastic_tensor
-from ..equilibrium import equilibrium_report
 from ..errors import EquilibriumError, InputError
-from ..reduction import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
+from ..solver_defaults import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
 from ._common import (
     add_option, add_packing_arguments, add_stiffness_options, missing_forces_hint, print_json, read_packing,
 )
@@ -39,6 +37,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..elasticity import elastic_tensor
+    from ..equilibrium import equilibrium_report
     from ..static import static_system
 
     pk = read_packing(args)
