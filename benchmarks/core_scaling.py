@@ -185,10 +185,10 @@ def symbolic_worker(n: int, orderings: list[str], path: str) -> dict:
     """Orderings and exact factor sizes / flops of the reduced matrix, without factorizing it."""
     import scipy.sparse as sp
     import sksparse.cholmod as ch
+    from symbolic import factor_size
 
     from quasistatic.io import load
     from quasistatic.static import static_system
-    from symbolic import factor_size
 
     ks = sp.csc_matrix(static_system(load(path)).symmetric_part)  # the matrix the solver factorizes
     out = {"n": n, "n_reduced": int(ks.shape[0]), "nnz_reduced_matrix": int(ks.nnz), "orderings": {}}
@@ -408,7 +408,7 @@ def fit_exponents(rows: list[dict], config="cholmod:default") -> dict:
             f[kind] = {"exponent": float(slope), "prefactor_s": float(np.exp(icept)), "sizes": n.astype(int).tolist()}
             if len(n) >= 3:
                 f[kind]["exponent_largest3"] = float(np.polyfit(np.log(n[-3:]), np.log(t[-3:]), 1)[0])
-    for s, f in fits.items():  # the wall-time fit is also kept at the top level
+    for f in fits.values():  # the wall-time fit is also kept at the top level
         if "wall" in f:
             f.update({k: v for k, v in f["wall"].items()})
     sel = sorted((r for r in ok if (r["method"], r["ordering"]) == (method, ordering)), key=lambda r: r["n"])

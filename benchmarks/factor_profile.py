@@ -19,7 +19,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import scipy.sparse as sp
 
 HERE = Path(__file__).resolve().parent
@@ -51,9 +50,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--tiled", action="store_true")
     args = ap.parse_args()
+    import make_packings as mk
     import sksparse.cholmod as ch
 
-    import make_packings as mk
     from quasistatic.static import static_system
 
     p = mk.load_or_make(args.n, tiled=args.tiled or None)

@@ -396,9 +396,6 @@ def run_lammps(state: str, n: int, seed: int, max_steps: int, lmp: str, keep: Pa
 
 def run_ours(state: str, n: int, seed: int) -> dict:
     """prepare_state with the defaults: CPU seconds, steps, Φ, z*, independent check."""
-    from quasistatic.backbone import coordination_backbone, rattlers
-    from quasistatic.contacts import find_contacts
-    from quasistatic.equilibrium import equilibrium_report
     from quasistatic.md import prepare_state
 
     load0 = os.getloadavg()[0]
@@ -550,7 +547,7 @@ def markdown(doc: dict) -> str:
                 continue
             below = [x for x in (0.4, 0.45, 0.48, 0.5, 0.55, 0.6)
                      if x <= pr["packing_fraction"] and ms.get(f"phi_{x:g}")]
-            lines += ["", f"Ours on the same gas: " + (f"Φ ≥ {below[-1]:g} at step {ms[f'phi_{below[-1]:g}']}, " if below else "")
+            lines += ["", "Ours on the same gas: " + (f"Φ ≥ {below[-1]:g} at step {ms[f'phi_{below[-1]:g}']}, " if below else "")
                       + f"compaction done at step {ms['compact_end']}, every criterion met at step {o['steps']}."]
     for r in lm[:2]:
         lines += ["", f"LAMMPS input (state {r['state']}, N = {r['n']}):", "", "```", r["input"].rstrip(), "```"]

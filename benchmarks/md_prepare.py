@@ -20,7 +20,6 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 
 import quasistatic  # noqa: E402
 from quasistatic import io  # noqa: E402

@@ -224,7 +224,7 @@ def main(argv=None) -> int:
             jobs.append((CONTROL[0], CONTROL[1], "control"))
         paths = {(n, tag): make(n, recipe) for n, recipe, tag in jobs}
         for rep in range(args.repeats):
-            for n, recipe, tag in jobs:
+            for n, _recipe, tag in jobs:
                 path = paths[(n, tag)]
                 steps = int(min(20000, max(500, 2e7 / n)))
                 r = md_step.run_worker(path, PRESSURE, steps, "pressure")

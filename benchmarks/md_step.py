@@ -241,7 +241,7 @@ def bandwidth(sizes_bytes=(1 << 20, 24 << 20, 768 << 20), reps: int = 5) -> list
         a, b, c = np.zeros(m), np.ones(m), np.full(m, 2.0)
         times = max(1, int(2e8 // size))
         triad(a, b, c, 3.0, 1)
-        t = _min_cpu(lambda: triad(a, b, c, 3.0, times), reps)
+        t = _min_cpu(lambda a=a, b=b, c=c, times=times: triad(a, b, c, 3.0, times), reps)
         out.append({"working_set_bytes": 24 * m, "GB_per_s": 24 * m * times / t / 1e9})
     return out
 

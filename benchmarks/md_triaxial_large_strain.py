@@ -20,7 +20,6 @@ Writes benchmarks/results/md_triaxial_large_strain.{md,json,png} (QS_RESULTS: el
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys

@@ -20,7 +20,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
 import quasistatic  # noqa: E402
 from quasistatic.equilibrium import equilibrium_report  # noqa: E402

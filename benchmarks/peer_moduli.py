@@ -368,7 +368,7 @@ def machine() -> dict:
     out = {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
            "quasistatic": quasistatic.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
            "numba": numba.__version__, **backend_versions()}
-    for mod, name in (("jax", "jax"), ("jaxlib", "jaxlib"), ("jax_md", "jax-md"), ("matscipy", "matscipy"),
+    for _mod, name in (("jax", "jax"), ("jaxlib", "jaxlib"), ("jax_md", "jax-md"), ("matscipy", "matscipy"),
                       ("ase", "ase")):
         try:
             from importlib.metadata import version

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import sys
@@ -30,6 +31,7 @@ import numpy as np  # noqa: E402
 from quasistatic import __version__, io  # noqa: E402
 from quasistatic.assembly import assemble  # noqa: E402
 from quasistatic.elasticity import elastic_tensor, isotropic_projection  # noqa: E402
+from quasistatic.errors import StiffnessError  # noqa: E402
 from quasistatic.reduction import reduce_dofs, reduced_solver  # noqa: E402
 from quasistatic.static import static_system  # noqa: E402
 
@@ -63,19 +65,23 @@ def rows_of(label: str, path: Path):
         for k, (pk, lab) in enumerate(zip(packs, labels)):
             t0 = time.process_time()
             st = static_system(pk)
-            new = elastic_tensor(st)
-            b_old, g_old = fixed_rattler_moduli(st)
-            touching = int((~st.backbone).sum())
-            yield {
-                "label": label, "file": f.name, "index": k, "state": str(pk.metadata.get("state", "?")),
-                "seed": pk.metadata.get("seed"),
-                "pressure_target": float(lab) if lab not in (None, "") else _target(pk),
-                "pressure": new.pressure, "n": pk.n, "contacts": len(st.contacts), "touching_rattlers": touching,
-                "rattler_fraction": new.rattler_fraction, "bulk_before": b_old, "shear_before": g_old,
-                "bulk": new.bulk_modulus, "shear": new.shear_modulus,
-                "dB": b_old / new.bulk_modulus - 1.0, "dG": g_old / new.shear_modulus - 1.0,
-                "cpu_s": time.process_time() - t0,
-            }
+            row = {"label": label, "file": f.name, "index": k, "state": str(pk.metadata.get("state", "?")),
+                   "seed": pk.metadata.get("seed"),
+                   "pressure_target": float(lab) if lab not in (None, "") else _target(pk),
+                   "n": pk.n, "contacts": len(st.contacts), "touching_rattlers": int((~st.backbone).sum()),
+                   "rattler_fraction": st.rattler_fraction, "error": None}
+            try:
+                new = elastic_tensor(st)
+                b_old, g_old = fixed_rattler_moduli(st)
+            except StiffnessError as exc:  # e.g. a sheared state with a floppy mode: no tangent moduli
+                row.update(pressure=math.nan, bulk_before=math.nan, shear_before=math.nan, bulk=math.nan,
+                           shear=math.nan, dB=math.nan, dG=math.nan, error=f"{type(exc).__name__}: {exc}"[:200])
+            else:
+                row.update(pressure=new.pressure, bulk_before=b_old, shear_before=g_old, bulk=new.bulk_modulus,
+                           shear=new.shear_modulus, dB=b_old / new.bulk_modulus - 1.0,
+                           dG=g_old / new.shear_modulus - 1.0)
+            row["cpu_s"] = time.process_time() - t0
+            yield row
 
 
 def write(rows, out: Path) -> None:
@@ -97,6 +103,11 @@ def write(rows, out: Path) -> None:
     ]
     for r in rows:
         p = "" if r["pressure_target"] is None else f"{r['pressure_target']:g}"
+        if r["error"]:
+            lines.append(f"| {r['label']} | {r['file']} [{r['index']}] | {p} | {r['n']} | {r['contacts']} | "
+                         f"{r['touching_rattlers']} | {100 * r['rattler_fraction']:.2f} | no moduli: "
+                         f"{r['error'].split(':')[0]} | | | |")
+            continue
         lines.append(f"| {r['label']} | {r['file']} [{r['index']}] | {p} | {r['n']} | {r['contacts']} | "
                      f"{r['touching_rattlers']} ({100 * r['touching_rattlers'] / max(r['contacts'], 1):.2f} %) | "
                      f"{100 * r['rattler_fraction']:.2f} | {r['bulk'] / 1e6:.4g} | {r['shear'] / 1e6:.4g} | "
@@ -108,6 +119,9 @@ def write(rows, out: Path) -> None:
               "| sample | state | P target (Pa) | packings | touching a rattler (%) | ΔB | ΔG |",
               "|---|---|---:|---:|---:|---:|---:|"]
     for (lab, state, p), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or 0)):
+        rs = [r for r in rs if not r["error"]]
+        if not rs:
+            continue
         frac = np.mean([r["touching_rattlers"] / max(r["contacts"], 1) for r in rs])
         lines.append(f"| {lab} | {state} | {'' if p is None else f'{p:g}'} | {len(rs)} | {100 * frac:.2f} | "
                      f"{np.mean([r['dB'] for r in rs]):+.2e} | {np.mean([r['dG'] for r in rs]):+.2e} |")
@@ -125,7 +139,8 @@ def main(argv=None) -> int:
         label, _, path = src.rpartition("=")
         for r in rows_of(label or Path(path).stem, Path(path)):
             print(f"{r['label']} {r['file']}[{r['index']}]: {r['touching_rattlers']} of {r['contacts']} contacts "
-                  f"touch a rattler, dB {r['dB']:+.2e}, dG {r['dG']:+.2e}", flush=True)
+                  f"touch a rattler, dB {r['dB']:+.2e}, dG {r['dG']:+.2e}" + (f" ({r['error']})" if r["error"] else ""),
+                  flush=True)
             rows.append(r)
     write(rows, Path(args.out))
     return 0

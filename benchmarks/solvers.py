@@ -42,15 +42,14 @@ sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
 import scipy.sparse.linalg as spla  # noqa: E402
+from _common import cpu_model, reset_peak, status_bytes  # noqa: E402
 
 import quasistatic as q  # noqa: E402
 from quasistatic import linalg  # noqa: E402
 from quasistatic import reduction as R  # noqa: E402
-from quasistatic.io import atomic_path  # noqa: E402
 from quasistatic.elasticity import isotropic_projection  # noqa: E402
+from quasistatic.io import atomic_path  # noqa: E402
 from quasistatic.linalg import backend_versions, pcg  # noqa: E402
-
-from _common import cpu_model, reset_peak, status_bytes  # noqa: E402
 
 TOLERANCES = (1e-4, 1e-6, 1e-8, 1e-10, 1e-12)
 ORDERINGS = ("nesdis", "metis", "amd")
@@ -299,7 +298,7 @@ def write_report(out: Path, data: dict, path_data: dict | None) -> None:
         if ratio:
             worst.append((ratio, run["label"]))
         lines.append(f"| {run['label']} | {run['n_unknowns']} | {_name(best) if best else '–'} | "
-                     f"{_total(best):.3g} | {auto}{' @ %g' % R.ITERATIVE_TOLERANCE if not auto.startswith('cholmod') else ''} | "
+                     f"{_total(best):.3g} | {auto}{f' @ {R.ITERATIVE_TOLERANCE:g}' if not auto.startswith('cholmod') else ''} | "
                      + (f"{_total(ar):.3g} | {ratio:.2f} | {ar['err_B']:.1e} | {ar['err_G']:.1e} |" if ar
                         else "not measured | | | |"))
     if worst:
@@ -421,7 +420,7 @@ def path_report(path_data: dict) -> list[str]:
              "calls (contacts, assembly, solve).  METHOD alone: independent calls; METHOD+REUSE: a PathSolver, "
              "its saving against the independent calls of the same method.  Errors of B and G against the "
              "independent CHOLMOD results."]
-    for key, d in sorted(path_data.items()):
+    for _key, d in sorted(path_data.items()):
         strategies = d["strategies"]
         ref = strategies.get("cholmod", strategies[d["reference"]])["states"]
         fastest = min((v["total_cpu_s"], k) for k, v in strategies.items() if "+" not in k)

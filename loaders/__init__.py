@@ -14,9 +14,9 @@ Errors: :class:`FileFormatError` naming the file and the line for a bad file,
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 from quasistatic.errors import FileFormatError, InputError
 from quasistatic.packing import ContactForces, Packing

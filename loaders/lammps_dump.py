@@ -19,8 +19,18 @@ from quasistatic.errors import InputError
 from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import (TextFile, build_packing, check_unique_ids, file_units, finite_rows, fmt17, ids_metadata, make_material,
-                      source_metadata, uniform_density)
+from ._common import (
+    TextFile,
+    build_packing,
+    check_unique_ids,
+    file_units,
+    finite_rows,
+    fmt17,
+    ids_metadata,
+    make_material,
+    source_metadata,
+    uniform_density,
+)
 from ._lammps import bounds_lines, lammps_cell, pick_frame, read_frame_header
 from .units import get_units
 

@@ -31,7 +31,7 @@ from quasistatic.errors import InputError
 from quasistatic.packing import ContactForces, Packing
 
 from ._common import TextFile, atom_index, check_coverage, check_unique_pairs, file_units, finite_rows, source_of
-from ._lammps import pick_frame, read_frame_header, frame_starts
+from ._lammps import frame_starts, pick_frame, read_frame_header
 
 ROLES = ("id1", "id2", "fn", "fx", "fy", "fz", "ftx", "fty", "ftz", "dx", "dy", "dz")
 _ALIASES = {"c_ids[1]": "id1", "c_ids[2]": "id2", "c_fn": "fn", "c_f[1]": "fx", "c_f[2]": "fy", "c_f[3]": "fz",

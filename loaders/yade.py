@@ -34,8 +34,20 @@ import numpy as np
 from quasistatic.errors import InputError
 from quasistatic.packing import ContactForces, Packing
 
-from ._common import (TextFile, atom_index, box_option, build_packing, check_coverage, check_unique_ids, check_unique_pairs, file_units,
-                      finite_rows, make_material, source_metadata, source_of)
+from ._common import (
+    TextFile,
+    atom_index,
+    box_option,
+    build_packing,
+    check_coverage,
+    check_unique_ids,
+    check_unique_pairs,
+    file_units,
+    finite_rows,
+    make_material,
+    source_metadata,
+    source_of,
+)
 
 SPHERE_FORMATS = {"x_y_z_r": ["x", "y", "z", "r"], "x_y_z_r_matid": ["x", "y", "z", "r", "matId"],
                   "id_x_y_z_r_matid": ["id", "x", "y", "z", "r", "matId"], "id_x_y_z_r": ["id", "x", "y", "z", "r"]}

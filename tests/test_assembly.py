@@ -128,8 +128,8 @@ def test_two_contact_grain_spin_is_removed_exactly():
     p2 = replace(p, positions=p.positions[keep], radii=p.radii[keep], metadata={})
     r = elastic_tensor(p2, prestress=False)
     assert r.solver["two_contact_spins_removed"] >= 1
-    from quasistatic.reduction import reduce_dofs, _spin_axis_blocks
-    from quasistatic.backbone import backbone_contacts, rattlers
+    from quasistatic.backbone import backbone_contacts
+    from quasistatic.reduction import _spin_axis_blocks, reduce_dofs
     c2 = q.find_contacts(p2)
     s = assemble(p2, c2, prestress=False)
     red = reduce_dofs(p2, c2, s, False)

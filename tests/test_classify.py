@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from quasistatic.classify import (
-    OUTLIER_P, REFERENCE_PATH, STATES, Classification, ExtrapolationWarning, ReferenceTable, SpeedModel, classify,
+    OUTLIER_P,
+    REFERENCE_PATH,
+    STATES,
+    Classification,
+    ExtrapolationWarning,
+    ReferenceTable,
+    SpeedModel,
+    classify,
     leave_one_seed_out,
 )
 from quasistatic.errors import InputError

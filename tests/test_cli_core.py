@@ -89,6 +89,7 @@ def test_unbalanced_packing_refused(tmp_path, capsys):
     import sys
     sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
     from builders import disordered_fcc
+
     from quasistatic.io import save
     f = tmp_path / "u.h5"
     save(f, disordered_fcc(noise=5e-5))

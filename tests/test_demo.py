@@ -1,6 +1,5 @@
 """The main job (``quasistatic demo``) runs end to end on a tiny system and prints computed numbers."""
 
-import numpy as np
 
 from quasistatic.cli import main
 from quasistatic.elasticity import elastic_tensor

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from quasistatic.errors import InputError
-from quasistatic.md.dilatancy import (StressDilatancy, dilatancy_curve, fit_stress_dilatancy,
-                                      window_prediction)
+from quasistatic.md.dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, window_prediction
 
 M, K = 0.88, 0.9
 A, B = 0.05, 0.1  # ε_v = −A tanh(ε_a/B): dilatancy d = (A/B) sech²(ε_a/B), from 0.5 down to 0

@@ -16,7 +16,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from quasistatic import resources
@@ -170,8 +169,7 @@ def test_md_check_names_pressure_and_strain():
 def test_triaxial_stops_at_the_law_limit(monkeypatch):
     """The triaxial loop checks every state: with the limit set just above the start's
     overlaps, the loading crosses it and the error gives the strain."""
-    from quasistatic.md import Engine
-    from quasistatic.md import protocol
+    from quasistatic.md import Engine, protocol
     from quasistatic.md.triaxial import triaxial_compression
 
     p = lattice("fcc", 3, 1e-3, 1e-4)

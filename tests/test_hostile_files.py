@@ -26,7 +26,7 @@ import pytest
 import quasistatic as q
 from quasistatic import io
 from quasistatic.cli import main
-from quasistatic.errors import FileFormatError, InputError, OutputError
+from quasistatic.errors import FileFormatError, OutputError
 from quasistatic.lattices import lattice
 from quasistatic.md.checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
 
@@ -215,7 +215,7 @@ def test_corrupt_checkpoints(tmp_path):
 
 _DANGEROUS_CALLS = {"eval", "exec"}
 _DANGEROUS_MODULES = {"pickle", "cPickle", "dill", "cloudpickle", "marshal", "shelve", "yaml", "joblib", "jsonpickle"}
-_SUSPECT = re.compile(r"\b(?:%s|%s)\b|\bload\(" % ("|".join(_DANGEROUS_CALLS), "|".join(_DANGEROUS_MODULES)))
+_SUSPECT = re.compile(r"\b(?:" + "|".join(_DANGEROUS_CALLS) + "|" + "|".join(_DANGEROUS_MODULES) + r")\b|\bload\(")
 
 
 def test_no_read_path_can_run_code_from_a_file():

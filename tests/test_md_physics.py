@@ -7,8 +7,7 @@ import pytest
 
 from quasistatic import Box, HertzMindlin, Linear
 from quasistatic.errors import InputError
-from quasistatic.md import Engine
-from quasistatic.md import layout
+from quasistatic.md import Engine, layout
 from quasistatic.md.engine import law_constants
 from quasistatic.md.forces import compute_forces, law_eval
 from quasistatic.md.neighbours import build_pairs
@@ -250,7 +249,6 @@ def _unloading_cycle(**options):
     e.set_dt(dt)
     rs = 0.5 * R
     work = 0.0
-    force_prev = None
 
     def move(vel, nsteps):
         nonlocal work

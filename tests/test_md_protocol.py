@@ -1,7 +1,6 @@
 """MD protocols: equilibrium of prepared states (independent core check), determinism,
 checkpoint/resume, convergence failure, compression path, neighbour list, CLI."""
 
-import math
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ from builders import interrupting_progress
 from quasistatic import Box, ConvergenceError, HertzMindlin, InputError, io
 from quasistatic.cli import main
 from quasistatic.equilibrium import equilibrium_report
-from quasistatic.md import Criteria, Engine, Settings, compress_isotropic, prepare_state
+from quasistatic.md import Engine, Settings, compress_isotropic, prepare_state
 from quasistatic.md.neighbours import build_pairs
 
 # small and stiff enough to be fast: κ = (E/P)^(2/3) ≈ 1700 at 1 MPa

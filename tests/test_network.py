@@ -7,16 +7,21 @@ import json
 import networkx as nx
 import numpy as np
 import pytest
+from builders import relaxed_packing  # noqa: E402
 
 from quasistatic import Box, ContactForces, InputError, Linear, Material, Packing, find_contacts
 from quasistatic.backbone import backbone_contacts, rattlers
 from quasistatic.cli import main
 from quasistatic.io import save
 from quasistatic.network import (
-    backbone_graph, components, contact_graph, graph_rattlers, network_summary, read_graphml, write_graphml,
+    backbone_graph,
+    components,
+    contact_graph,
+    graph_rattlers,
+    network_summary,
+    read_graphml,
+    write_graphml,
 )
-
-from builders import relaxed_packing  # noqa: E402
 
 D = 1e-3  # grain diameter, m
 

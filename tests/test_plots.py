@@ -5,16 +5,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import numpy as np
 import pytest
-from scipy.spatial import cKDTree
+from builders import relaxed_packing  # noqa: E402
 
-from quasistatic import Box, InputError, Linear, Material, Packing, find_contacts
+from quasistatic import Box, InputError, Packing, find_contacts
 from quasistatic.network import network_summary
 from quasistatic.plots import plot_force_distribution, plot_slice, plot_texture
 from quasistatic.texture import texture
-
-from builders import relaxed_packing  # noqa: E402
 
 D = 1e-3
 

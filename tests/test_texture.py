@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from builders import relaxed_packing  # noqa: E402
 from scipy.integrate import quad
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from scipy.special import eval_legendre
 
@@ -17,10 +17,13 @@ from quasistatic.cli import main
 from quasistatic.io import save
 from quasistatic.network import network_summary
 from quasistatic.texture import (
-    deviatoric_fabric, fabric_tensors, legendre_density, real_sph_harm, texture, texture_from_normals,
+    deviatoric_fabric,
+    fabric_tensors,
+    legendre_density,
+    real_sph_harm,
+    texture,
+    texture_from_normals,
 )
-
-from builders import relaxed_packing  # noqa: E402
 
 D = 1e-3
 

@@ -20,8 +20,7 @@ from quasistatic.equilibrium import equilibrium_report
 from quasistatic.lattices import lattice, lattice_constant
 from quasistatic.md import prepare_state
 from quasistatic.md.protocol import Settings
-from quasistatic.md.statistics import (FIELDS, LOADING, PREPARE, autocorrelation, correlated_sem, friction_angle,
-                                        triaxial_summary)
+from quasistatic.md.statistics import FIELDS, LOADING, PREPARE, autocorrelation, correlated_sem, friction_angle, triaxial_summary
 from quasistatic.md.tangent import path_moduli
 from quasistatic.md.triaxial import triaxial_compression
 
@@ -462,7 +461,7 @@ def test_validation_loose_samples_do_not_peak(validation):
     of noise, ℓ ≈ 0.01 over 0.3 of ε_a, exceeds 3 s with probability ≈ 2 %)."""
     loose = {k: v for k, v in validation.items() if k[0] in "DL"}
     assert loose
-    for k, (sm, qmax, qc, s) in loose.items():
+    for k, (_sm, qmax, qc, s) in loose.items():
         assert qmax <= qc + 3 * s, (k, qmax, qc, s)
 
 

@@ -40,7 +40,7 @@ def test_compare_recovers_peak_critical_state_groups_and_the_relation():
     # dense: the maximum sits at the start (d largest), q/P = M + k a/b at eps 0.005 (smoothing 0.01)
     assert s["A1"]["q_peak_p"] == pytest.approx(M + K * 0.06 / 0.08, rel=1e-3)
     assert s["A1"]["packing_fraction_initial"] == 0.637 and s["D2"]["eps_a_max"] == pytest.approx(0.4)
-    for k, v in s.items():  # critical window: d < 1e-4 at eps >= 0.3 for these scales, so q/P = M to 1e-4
+    for v in s.values():  # critical window: d < 1e-4 at eps >= 0.3 for these scales, so q/P = M to 1e-4
         assert v["critical"]["q_p"] == pytest.approx(M, abs=K * 0.06 / 0.08 * 4 * np.exp(-2 * 0.3 / 0.08) + 1e-12)
     assert res["groups"]["A"]["n_tests"] == 2 and res["groups"]["D"]["n_tests"] == 2
     assert res["groups"]["A"]["packing_fraction_initial"] == pytest.approx([0.6365, np.std([0.637, 0.636], ddof=1)])

@@ -6,6 +6,7 @@
 #                          with the cell hSize and the density as comment lines
 #   yade_interactions.txt  one real interaction per line: id1 id2 n fn fs (see loaders/yade.py)
 import math
+
 import yade
 from yade import pack, utils
 
