@@ -329,7 +329,8 @@ def main(argv=None) -> int:
     a.add_argument("--n", type=int, default=500)
     a.add_argument("--cache", default=str(DEFAULT_CACHE))
     a.add_argument("--out", default=str(DEFAULT_OUT))
-    a.add_argument("--cache-key", default=None, help="cache folder of the samples (default: the MD source hash of the current code)")
+    a.add_argument("--cache-key", default=None,
+                   help="cache folder of the samples (default: the MD source hash of the current code)")
     a.add_argument("--seeds", default=None, help="only these seeds (comma-separated; default all in the cache)")
     a.add_argument("--note", default=None, help="free text recorded in the provenance")
     a.add_argument("--commands", nargs="*", default=None, help="the run commands, recorded in the provenance")

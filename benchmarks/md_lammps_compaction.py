@@ -203,16 +203,18 @@ def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_dampin
     side = vol ** (1.0 / 3.0)
     tau_floor = 2.0 * side * math.sqrt(phi * rho_s / bmod)
     alpha = 2.0 * zeta * math.sqrt(1.5)
-    return {"state": state, "mu": mu, "zeta": zeta, "tangential_damping": float(tangential_damping), "tsuji_alpha": alpha, "tsuji_e": tsuji_restitution(alpha),
+    return {"state": state, "mu": mu, "zeta": zeta, "tangential_damping": float(tangential_damping),
+            "tsuji_alpha": alpha, "tsuji_e": tsuji_restitution(alpha),
             "E": law.E, "nu": law.nu, "density": rho_s, "d": d, "mass": m, "inertial_time": ti, "dt": dt,
             "skin": s.skin * d, "rate_gas": s.inertia_gas / ti, "rate_dense": s.inertia / ti,
             "phi_gas": s.phi_gas, "phi_dense": s.phi_dense,
             # at the cap while P < far_pressure P* (Settings.far_pressure; 0 in versions without it)
             "far_pressure": float(getattr(s, "far_pressure", 0.0)),
             "pdamp": max(tau * ti, tau_floor), "tau_set": tau * ti, "tau_floor": tau_floor, "bmod": bmod,
-            "hertz_k": kh, "estar": estar, "pressure": pressure, "criteria": {"force": s.criteria.force, "torque": s.criteria.torque,
-                                                              "pressure": s.criteria.pressure,
-                                                              "kinetic": s.criteria.kinetic}}
+            "hertz_k": kh, "estar": estar, "pressure": pressure,
+            "criteria": {"force": s.criteria.force, "torque": s.criteria.torque,
+                         "pressure": s.criteria.pressure,
+                         "kinetic": s.criteria.kinetic}}
 
 
 def granular_setup(p: dict, data: str, tangential: str) -> str:
@@ -241,7 +243,7 @@ def lammps_input(p: dict, data: str, max_steps: int) -> str:
         tang = "tangential linear_nohistory 0.0 0.0"
     chunk = CHUNK
     n_chunks = max_steps // chunk
-    return f"""# compaction of a granular gas to P* = {p['pressure']:g} Pa and static equilibrium (state {p['state']})
+    return (f"""# compaction of a granular gas to P* = {p['pressure']:g} Pa and static equilibrium (state {p['state']})
 # written by benchmarks/md_lammps_compaction.py
 {granular_setup(p, data, tang)}
 
@@ -315,14 +317,15 @@ jump SELF loop
 label finish
 unfix def
 run 0
-print "FINAL step $(step) P $(v_P:%.10g) phi $(v_phi:%.10g) Fres $(v_Fres:%.4e) Tres $(v_Tres:%.4e) Kin $(v_Kin:%.4e) done $(v_done)"
+print "FINAL step $(step) P $(v_P:%.10g) phi $(v_phi:%.10g) Fres $(v_Fres:%.4e) """
+            """Tres $(v_Tres:%.4e) Kin $(v_Kin:%.4e) done $(v_done)"
 
 dump d1 all custom 1 final.dump id type radius mass x y z vx vy vz fx fy fz tqx tqy tqz
 dump_modify d1 format float %.17g
 dump d2 all local 1 final.local c_ids[1] c_ids[2] c_fn c_ft[1] c_ft[2] c_ft[3] c_del[1] c_del[2] c_del[3]
 dump_modify d2 format float %.17g
 run 0
-"""
+""")
 
 
 def run_lammps(state: str, n: int, seed: int, max_steps: int, lmp: str, keep: Path | None = None,
@@ -511,7 +514,8 @@ def markdown(doc: dict) -> str:
                 else "-")
         code = r["code"] + (" (study file)" if r.get("source_file") else "")
         lines.append(
-            f"| {code} | {r['state']}{f' (tangential damping ×{td:g})' if td else ''} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
+            f"| {code} | {r['state']}{f' (tangential damping ×{td:g})' if td else ''} | {r['n']} | {r['seed']} | "
+            f"{r['cpu_s']:.0f} | {r['steps']} | "
             f"{r['us_per_particle_step_cpu']:.3f} | {r['packing_fraction']:.4f} | {r['coordination_backbone']:.3f} | "
             f"{ck['force_residual']:.1e} | {ck['torque_residual']:.1e} | {ck['pressure_error']:.1e} | "
             f"{'yes' if ck['is_equilibrium_1e-4'] else 'no'} | {load} |")

@@ -66,7 +66,8 @@ def main(argv=None) -> int:
                    "cpu_s": cpu, "core_force_residual": rep.force_residual,
                    "core_torque_residual": rep.torque_residual, "core_pressure": rep.pressure,
                    "settings": md["settings"], "quasistatic": quasistatic.__version__,
-                   "machine": platform.platform(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "load_average_1min": os.getloadavg()[0]}
+                   "machine": platform.platform(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                   "load_average_1min": os.getloadavg()[0]}
             if args.save:
                 io.save(Path(args.save) / f"{st}_n{args.n}_s{seed}.h5", p, results={"prepare": md})
             if args.compress:

@@ -91,7 +91,8 @@ def report(rows: list[dict], start: float) -> list[str]:
     for r in rows:
         groups.setdefault(r["label"][0], []).append(r)
     lines += ["", "Per group (mean ± sample standard deviation):", "",
-              "| group | samples | q/P_c | φ_c (°) | Φ_c | z*_c | ⟨n3²⟩_c | max q/P | excess (fraction of q/P_c) |", "|" + "---|" * 9]
+              "| group | samples | q/P_c | φ_c (°) | Φ_c | z*_c | ⟨n3²⟩_c | max q/P | excess (fraction of q/P_c) |",
+              "|" + "---|" * 9]
     for g, rs in sorted(groups.items()):
         qc = [r["critical"]["q_p"] for r in rs]
         lines.append(f"| {g} | {len(rs)} | {_spread(qc, '.3f')} | {friction_angle(float(np.mean(qc))):.2f} | "

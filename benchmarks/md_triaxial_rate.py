@@ -162,7 +162,8 @@ def _plot(recs, path: Path) -> None:
         ax_q, ax_v = axes[0, j], axes[1, j]
         for r in sorted((r for r in recs if r["label"] == label), key=lambda r: (-r["inertia"], -r["zeta"])):
             cv = r["curve"]
-            name = (f"I = {r['inertia']:g}, ζ = {r['zeta']:g}" + ("" if r.get("unloading_rescale", True) else ", no F_T rescaling")
+            name = (f"I = {r['inertia']:g}, ζ = {r['zeta']:g}"
+                    + ("" if r.get("unloading_rescale", True) else ", no F_T rescaling")
                     + ("" if r.get("affine_contact_velocity", True) else ", no L l"))
             ax_q.plot(cv["eps_a"], cv["q_p"], lw=0.9, label=name)
             ax_v.plot(cv["eps_a"], cv["eps_v"], lw=0.9, label=name)

@@ -98,7 +98,8 @@ def write(rows, out: Path) -> None:
         "(quasistatic.static). ΔB, ΔG = before / after − 1 (positive: the former treatment was too stiff). "
         f"Made by benchmarks/rattler_contacts.py on {meta['machine']} ({meta['date']}, load {meta['load_average_1min']:.1f}).",
         "",
-        "| sample | file | P target (Pa) | N | contacts | touching a rattler | x0 (%) | B after (MPa) | G after (MPa) | ΔB | ΔG |",
+        "| sample | file | P target (Pa) | N | contacts | touching a rattler | x0 (%) | B after (MPa) | G after (MPa) | "
+        "ΔB | ΔG |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:

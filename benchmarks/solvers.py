@@ -275,7 +275,8 @@ def write_report(out: Path, data: dict, path_data: dict | None) -> None:
              "between quiet and busy times the CPU time of one configuration varies by tens of per cent, and "
              "that of multithreaded BLAS (CHOLMOD) also by the time the second thread spins.", "",
              f"machine: {data['machine']}", ""]
-    lines += ["## Packings", "", "| packing | N | unknowns | P (Pa) | Φ | z | rattlers | G_aff/G | asymmetry | reference | load |",
+    lines += ["## Packings", "",
+              "| packing | N | unknowns | P (Pa) | Φ | z | rattlers | G_aff/G | asymmetry | reference | load |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for run in runs:
         lines.append(f"| {run['label']} | {run['n']} | {run['n_unknowns']} | {run['pressure']:.3g} | {run['phi']:.4f} | "
@@ -286,7 +287,8 @@ def write_report(out: Path, data: dict, path_data: dict | None) -> None:
               "as exact), against what `method=\"auto\"` uses now (thresholds in quasistatic/reduction.py: CHOLMOD "
               f"up to {R.AMG_ABOVE} reduced unknowns, CG-AMG above; {R.JACOBI_ABOVE} for block-Jacobi CG "
               f"without pyamg; iterative tolerance {R.ITERATIVE_TOLERANCE:g}).", "",
-              "| packing | unknowns | fastest within target | CPU s | auto uses | its CPU s | auto / fastest | its err B | its err G |",
+              "| packing | unknowns | fastest within target | CPU s | auto uses | its CPU s | auto / fastest | "
+              "its err B | its err G |",
               "|---|---|---|---|---|---|---|---|---|"]
     worst = []
     for run in runs:
@@ -311,7 +313,8 @@ def write_report(out: Path, data: dict, path_data: dict | None) -> None:
     for run in runs:
         lines += ["", f"## {run['label']}: N = {run['n']}, {run['n_unknowns']} unknowns, P = {run['pressure']:.3g} Pa "
                   f"(load {run['loadavg_start'][0]:.1f})", "",
-                  "| solver | tol | setup CPU s | solve CPU s | total CPU s | wall s | peak MB | CG iterations | levels | err B | err G | err C |",
+                  "| solver | tol | setup CPU s | solve CPU s | total CPU s | wall s | peak MB | CG iterations | levels | "
+                  "err B | err G | err C |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in run["rows"]:
             if "error" in r:

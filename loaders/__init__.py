@@ -198,5 +198,5 @@ def write(path, packing: Packing, format: str | None = None, **options) -> None:
     _call(fmt.write, f"format {fmt.name}", path, packing, **options)
 
 
-__all__ = ["FORMATS", "Format", "LoaderWarning", "UNIT_SYSTEMS", "attach_forces", "detect", "get_units", "read", "read_forces", "units",
-           "write"]
+__all__ = ["FORMATS", "Format", "LoaderWarning", "UNIT_SYSTEMS", "attach_forces", "detect", "get_units", "read", "read_forces",
+           "units", "write"]

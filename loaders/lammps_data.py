@@ -151,7 +151,8 @@ def read(path, *, units=None, law=None, density=None, atom_style=None) -> Packin
         raise tf.error(first + 1, "the Atoms section is empty")
     ncols = len(_strip(tf.lines[first]).split())
     if ncols not in (7, 10):
-        raise tf.error(first + 1, f"Atoms # sphere rows have 7 or 10 columns (id type diameter density x y z [ix iy iz]), found {ncols}")
+        raise tf.error(first + 1, "Atoms # sphere rows have 7 or 10 columns (id type diameter density x y z [ix iy iz]), "
+                                  f"found {ncols}")
     tok = tf.table(first, count, ncols, "Atoms", comment="#")
     names = ["id", "type", "diameter", "density", "x", "y", "z", "ix", "iy", "iz"][:ncols]
     vals = tf.floats(tok, first, names)

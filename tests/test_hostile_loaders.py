@@ -183,8 +183,9 @@ CASES = [
     Case("box-option-replaces-the-yade-cell-warns", lambda t: {"f": copy(t, "yade_spheres.txt")},
          ["info", "{f}", "--box", "0.00521", "0.00519", "0.00521"], ("yade_spheres.txt",), rc=0,
          warning=("replaces the different cell", "line 3")),
-    Case("hdf5-given-as-forces", lambda t: {"d": copy(t, "hm.dump"), "f": (lambda h: (loaders.write(h, _hm(), format="quasistatic"), h)[1])(
-        t / "hm.local")},
+    Case("hdf5-given-as-forces", lambda t: {"d": copy(t, "hm.dump"),
+                                            "f": (lambda h: (loaders.write(h, _hm(), format="quasistatic"), h)[1])(
+                                                t / "hm.local")},
          ["info", "{d}", "--forces", "{f}"], ("hm.local", "quasistatic hdf5 file, not a force file")),
     # 4. cut in the middle of the last number (no final end-of-line)
     Case("dump-cut-mid-number", cut_bytes("hm.dump", 8), ["info", "{f}"],
@@ -219,7 +220,8 @@ CASES = [
          ["info", "{f}"], ("idd.dump", "appears twice", "lines 10 and 11"), line=11),
     Case("dump-nan", lambda t: {"f": put(t, "nan.dump", dump_rows(lambda r: r[:3] + [set_field(r[3], 5, "nan")] + r[4:]))},
          ["info", "{f}"], ("nan.dump", "column y", "non-finite"), line=13),
-    Case("dump-inf-force", lambda t: {"f": put(t, "inf.dump", dump_rows(lambda r: r[:3] + [set_field(r[3], 10, "-inf")] + r[4:]))},
+    Case("dump-inf-force",
+         lambda t: {"f": put(t, "inf.dump", dump_rows(lambda r: r[:3] + [set_field(r[3], 10, "-inf")] + r[4:]))},
          ["info", "{f}"], ("inf.dump", "column fx", "non-finite"), line=13),
     Case("dump-count-above-rows", lambda t: {"f": put(t, "c.dump", sample("hm.dump")[:3] + ["217"] + sample("hm.dump")[4:])},
          ["info", "{f}"], ("c.dump", "end of file", "expected 217 lines, found 216")),
@@ -400,7 +402,8 @@ CALLS = [
          lambda f: loaders.read(f["f"], units="si"), FileFormatError, ("u.data", "says units 'cgs'"), line=1),
     Call("dump-type-zero", lambda t: {"f": put(t, "t0.dump", dump_rows(lambda r: r[:2] + [set_field(r[2], 1, "0")] + r[3:]))},
          lambda f: loaders.read(f["f"]), FileFormatError, ("t0.dump", "column type: 0 must be 1 or more"), line=12),
-    Call("dump-mass-negative", lambda t: {"f": put(t, "m.dump", dump_rows(lambda r: r[:2] + [set_field(r[2], 3, "-1e-6")] + r[3:]))},
+    Call("dump-mass-negative",
+         lambda t: {"f": put(t, "m.dump", dump_rows(lambda r: r[:2] + [set_field(r[2], 3, "-1e-6")] + r[3:]))},
          lambda f: loaders.read(f["f"]), FileFormatError, ("m.dump", "column mass: -1e-06 must be positive"), line=12),
     Call("dump-nan-token", lambda t: {"f": put(t, "n.dump", dump_rows(lambda r: [set_field(r[0], 4, "NaN")] + r[1:]))},
          lambda f: loaders.read(f["f"]), FileFormatError, ("n.dump", "column x: non-finite value 'NaN'"), line=10),

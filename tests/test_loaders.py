@@ -25,7 +25,8 @@ UNRELAXED = 1e-2
 
 def random_packing(n=30, tilt=True, seed=0) -> q.Packing:
     rng = np.random.default_rng(seed)
-    h = np.array([[1.0e-2, 1.3e-3, -0.7e-3], [0.0, 1.1e-2, 0.9e-3], [0.0, 0.0, 0.9e-2]]) if tilt else np.diag([1e-2, 1.1e-2, 0.9e-2])
+    h = (np.array([[1.0e-2, 1.3e-3, -0.7e-3], [0.0, 1.1e-2, 0.9e-3], [0.0, 0.0, 0.9e-2]]) if tilt
+         else np.diag([1e-2, 1.1e-2, 0.9e-2]))
     box = q.Box(h)
     pos = box.cartesian(rng.random((n, 3)))
     return q.Packing(pos, rng.uniform(1e-4, 3e-4, n), box, q.Material(q.HertzMindlin(), 2500.0))

@@ -114,8 +114,8 @@ def check(reader, path):
 
 
 #: Examples per test; raise it for a long hunt: QS_FUZZ_EXAMPLES=2000 pytest tests/test_loaders_fuzz.py
-FUZZ = settings(max_examples=int(os.environ.get("QS_FUZZ_EXAMPLES", 70)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                       HealthCheck.too_slow])
+FUZZ = settings(max_examples=int(os.environ.get("QS_FUZZ_EXAMPLES", 70)), deadline=None,
+                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
 @pytest.mark.parametrize("fmt", ["lammps_dump", "lammps_dump_frames", "lammps_data", "lammps_data_lammps", "xyz", "plain",
