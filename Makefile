@@ -32,6 +32,7 @@ demo: setup
 	$(BIN)/quasistatic demo
 
 test: setup
+	$(BIN)/ruff check --quiet .
 	$(BIN)/python -m pytest -q
 
 validate: setup

@@ -65,9 +65,11 @@ def rows_of(label: str, path: Path):
         for k, (pk, lab) in enumerate(zip(packs, labels)):
             t0 = time.process_time()
             st = static_system(pk)
-            row = {"label": label, "file": f.name, "index": k, "state": str(pk.metadata.get("state", "?")),
-                   "seed": pk.metadata.get("seed"),
-                   "pressure_target": float(lab) if lab not in (None, "") else _target(pk),
+            meta = pk.metadata
+            strain = meta.get("eps_a")  # a saved state of a triaxial test: its series is labelled by strain
+            row = {"label": label, "file": f.name, "index": k, "state": str(meta.get("state", f.stem)),
+                   "seed": meta.get("seed"), "eps_a": strain,
+                   "pressure_target": _target(pk) if strain is not None or lab in (None, "") else float(lab),
                    "n": pk.n, "contacts": len(st.contacts), "touching_rattlers": int((~st.backbone).sum()),
                    "rattler_fraction": st.rattler_fraction, "error": None}
             try:
@@ -116,16 +118,18 @@ def write(rows, out: Path) -> None:
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["label"], r["state"], r["pressure_target"]), []).append(r)
-    lines += ["", "Mean change per sample set, state and pressure (number of packings):", "",
-              "| sample | state | P target (Pa) | packings | touching a rattler (%) | ΔB | ΔG |",
-              "|---|---|---:|---:|---:|---:|---:|"]
+    lines += ["", "Mean change per sample set, state and pressure (number of packings; the saved states of a "
+              "triaxial test, labelled by the test, are one group):", "",
+              "| sample | state | P target (Pa) | packings | touching a rattler (%) | ΔB | ΔG | largest ΔG |",
+              "|---|---|---:|---:|---:|---:|---:|---:|"]
     for (lab, state, p), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or 0)):
         rs = [r for r in rs if not r["error"]]
         if not rs:
             continue
         frac = np.mean([r["touching_rattlers"] / max(r["contacts"], 1) for r in rs])
         lines.append(f"| {lab} | {state} | {'' if p is None else f'{p:g}'} | {len(rs)} | {100 * frac:.2f} | "
-                     f"{np.mean([r['dB'] for r in rs]):+.2e} | {np.mean([r['dG'] for r in rs]):+.2e} |")
+                     f"{np.mean([r['dB'] for r in rs]):+.2e} | {np.mean([r['dG'] for r in rs]):+.2e} | "
+                     f"{max(r['dG'] for r in rs):+.2e} |")
     with io.atomic_path(out.with_suffix(".md")) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 

@@ -373,7 +373,7 @@ def _class_section(name: str, cls, level: int) -> list[str]:
             first = doc.split("\n\n")[0] if doc else ""
             out.append(f"| {_code(label)} | {kind} | {_escape(first)} |")
         out.append("")
-        for mname, kind, sig, doc in members:
+        for mname, _kind, _sig, doc in members:
             rest = doc.split("\n\n", 1)[1] if "\n\n" in doc else ""
             if rest.strip():
                 out += [f"{_code(name + '.' + mname)}, continued:", ""] + _block(rest)

@@ -9,8 +9,9 @@ Packing → Contacts → stiffness matrix → factorization → moduli / stabili
 
 (``stability``, ``texture`` and ``classify`` share their names with their modules, whose
 import would rebind them on the package: call them from their modules,
-``from quasistatic.stability import stability``.)  The verbs are loaded on first use (PEP 562 ``__getattr__``), so ``import quasistatic`` and
-the command line's ``--help`` stay fast; ``prepare_state`` imports the MD kernels (numba).
+``from quasistatic.stability import stability``.)  The verbs are loaded on first use (PEP 562
+``__getattr__``), so ``import quasistatic`` and the command line's ``--help`` stay fast;
+``prepare_state`` imports the MD kernels (numba).
 """
 
 import importlib
@@ -18,13 +19,19 @@ import importlib
 __version__ = "0.1.0"
 
 from .box import Box  # noqa: E402
+from .contacts import Contacts, find_contacts  # noqa: E402
 from .errors import (  # noqa: E402
-    ConvergenceError, EquilibriumError, FileFormatError, IndefiniteStiffnessError, InputError,
-    QuasistaticError, SingularStiffnessError, StiffnessError,
+    ConvergenceError,
+    EquilibriumError,
+    FileFormatError,
+    IndefiniteStiffnessError,
+    InputError,
+    QuasistaticError,
+    SingularStiffnessError,
+    StiffnessError,
 )
 from .laws import HertzMindlin, Linear, parse_law  # noqa: E402
 from .packing import ContactForces, Material, Packing  # noqa: E402
-from .contacts import Contacts, find_contacts  # noqa: E402
 
 #: public name → module that defines it, imported when the name is first used
 _LAZY = {

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .backbone import backbone_contacts, rattlers as find_rattlers
+from .backbone import backbone_contacts
+from .backbone import rattlers as find_rattlers
 from .contacts import Contacts, find_contacts
 from .equilibrium import contact_stress
 from .errors import InputError

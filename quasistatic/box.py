@@ -41,12 +41,12 @@ class Box:
 
     # constructors -------------------------------------------------------------------
     @classmethod
-    def cubic(cls, length: float) -> "Box":
+    def cubic(cls, length: float) -> Box:
         """Cubic cell of side ``length`` (m)."""
         return cls(np.eye(3) * float(length))
 
     @classmethod
-    def orthorhombic(cls, lx: float, ly: float, lz: float) -> "Box":
+    def orthorhombic(cls, lx: float, ly: float, lz: float) -> Box:
         """Rectangular cell with sides ``lx, ly, lz`` (m)."""
         return cls(np.diag([float(lx), float(ly), float(lz)]))
 
@@ -100,11 +100,11 @@ class Box:
         return self.cartesian(s - np.round(s))
 
     # transformations ------------------------------------------------------------------
-    def deformed(self, gradient: np.ndarray) -> "Box":
+    def deformed(self, gradient: np.ndarray) -> Box:
         """Cell mapped by the deformation gradient ``gradient`` (3, 3): H' = F H."""
         return Box(np.asarray(gradient, dtype=float) @ self.matrix)
 
-    def scaled(self, factor: float) -> "Box":
+    def scaled(self, factor: float) -> Box:
         """Cell scaled homothetically by ``factor``."""
         return Box(self.matrix * float(factor))
 

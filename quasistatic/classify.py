@@ -145,7 +145,7 @@ class ReferenceTable:
         object.__setattr__(self, "columns", cols)
 
     @classmethod
-    def load(cls, path=None) -> "ReferenceTable":
+    def load(cls, path=None) -> ReferenceTable:
         """The table in ``path`` (default: the shipped ``quasistatic/data/classify_reference.json``).
 
         Any file that is not such a table (binary, not UTF-8, not JSON, a key given twice,
@@ -184,7 +184,7 @@ class ReferenceTable:
             raise InputError(f"{path}: {exc}") from None
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "ReferenceTable":
+    def from_dict(cls, d: Mapping) -> ReferenceTable:
         """From the JSON layout: {"samples": [row, ...], "material": {...}, "provenance": {...}}
         (rows under the former column names phi, zstar, x0, bulk, shear, vp, vs, n accepted)."""
         if not isinstance(d, Mapping):
@@ -213,12 +213,12 @@ class ReferenceTable:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
 
-    def select(self, mask) -> "ReferenceTable":
+    def select(self, mask) -> ReferenceTable:
         """The rows where the boolean ``mask`` holds."""
         mask = np.asarray(mask, dtype=bool)
         return ReferenceTable({c: v[mask] for c, v in self.columns.items()}, self.material, self.provenance)
 
-    def without_seeds(self, seeds) -> "ReferenceTable":
+    def without_seeds(self, seeds) -> ReferenceTable:
         """The table without the samples of ``seeds`` (all states, all pressures)."""
         return self.select(~np.isin(self["seed"], np.atleast_1d(seeds)))
 
@@ -302,7 +302,7 @@ class SpeedModel:
     pressure_range: tuple
 
     @classmethod
-    def fit(cls, table: ReferenceTable) -> "SpeedModel":
+    def fit(cls, table: ReferenceTable) -> SpeedModel:
         """Least-squares fit on the table's samples."""
         E = float(table.material["young"])
         p = table["pressure"]
@@ -394,7 +394,7 @@ class Classification:
     coordination_backbone_sigma: float | None
     reference_pressure: float
     flags: tuple = ()
-    alternative: "Classification | None" = None
+    alternative: Classification | None = None
 
     @property
     def confidence(self) -> float:

@@ -10,7 +10,7 @@ i ≤ j; a grain never touches its own image (Packing forbids cells that small).
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -69,7 +69,7 @@ class Contacts:
         """Number of contacts of each of ``n`` grains (n,)."""
         return np.bincount(self.i, minlength=n) + np.bincount(self.j, minlength=n)
 
-    def subset(self, mask) -> "Contacts":
+    def subset(self, mask) -> Contacts:
         """Contacts selected by a boolean mask or index array."""
         return Contacts(**{f: getattr(self, f)[mask] for f in self.__dataclass_fields__})
 

@@ -237,7 +237,8 @@ def elastic_tensor(
         ratio = 0.0
     info = {
         "method": solver.factor.method, "ordering": solver.factor.ordering, "nnz_factor": solver.factor.nnz_factor,
-        "n_dof": int(system.ndof), "n_reduced": int(red.size), "refinement_iterations": int(solver.iterations), "mechanism_shift": solver.shift, "relative_residual": solver.residual,
+        "n_dof": int(system.ndof), "n_reduced": int(red.size), "refinement_iterations": int(solver.iterations),
+        "mechanism_shift": solver.shift, "relative_residual": solver.residual,
         "pinned_grain": red.pinned, "two_contact_spins_removed": int(red.spin_modes.size),
         "rotations": system.dofs_per_particle == 6, "sliding": st.sliding, "timings_s": timings,
         **backend_versions(),

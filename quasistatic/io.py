@@ -361,7 +361,7 @@ def strict_dumps(obj, **kwargs) -> str:
     return json.dumps(_finite(json.loads(dumps(obj))), allow_nan=False, **kwargs)
 
 
-def write_packing(group: "h5py.Group", packing: Packing) -> None:
+def write_packing(group: h5py.Group, packing: Packing) -> None:
     """Write ``packing`` into an open HDF5 group."""
     group.create_dataset("positions", data=packing.positions)
     group.create_dataset("radii", data=packing.radii)
@@ -427,7 +427,7 @@ def _dataset(group, name: str, where: str):
     return d[()]
 
 
-def read_packing(group: "h5py.Group", where: str = "") -> Packing:
+def read_packing(group: h5py.Group, where: str = "") -> Packing:
     """Read a packing from an open HDF5 group (``where`` names it in error messages)."""
     where = where or f"{group.file.filename}:{group.name}"
     if not isinstance(group, h5py.Group):
@@ -469,7 +469,7 @@ def _is_lock_error(exc: OSError) -> bool:
     return getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK) or "unable to lock file" in str(exc)
 
 
-def _open_checked(path) -> "h5py.File":
+def _open_checked(path) -> h5py.File:
     path = Path(path)
     if not path.exists():
         raise FileFormatError(f"{path}: no such file")

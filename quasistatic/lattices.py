@@ -86,8 +86,8 @@ def random_packing(n: int, packing_fraction: float, rng=None, *, polydispersity:
     length = (4.0 / 3.0 * np.pi * np.sum(r**3) / packing_fraction) ** (1.0 / 3.0)
     box = Box.cubic(length)
     pos = rng.random((n, 3)) * length
-    return Packing(pos, r, box, material or Material.glass(), {"source": {"generator": "quasistatic.lattices.random_packing", "n": n,
-                                                         "packing_fraction": packing_fraction}})
+    source = {"generator": "quasistatic.lattices.random_packing", "n": n, "packing_fraction": packing_fraction}
+    return Packing(pos, r, box, material or Material.glass(), {"source": source})
 
 
 def _checked(kind: str, cells, diameter, overlap, per_cell: int) -> int:

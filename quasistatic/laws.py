@@ -10,7 +10,7 @@ Coulomb coefficient ``mu``.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -73,7 +73,7 @@ class HertzMindlin:
     def to_dict(self) -> dict:
         return {"name": self.name, "E": self.E, "nu": self.nu, "mu": self.mu}
 
-    def with_friction(self, mu: float) -> "HertzMindlin":
+    def with_friction(self, mu: float) -> HertzMindlin:
         return HertzMindlin(self.E, self.nu, mu)
 
 
@@ -113,7 +113,7 @@ class Linear:
     def to_dict(self) -> dict:
         return {"name": self.name, "kn": self.kn, "kt": self.kt, "mu": self.mu}
 
-    def with_friction(self, mu: float) -> "Linear":
+    def with_friction(self, mu: float) -> Linear:
         return Linear(self.kn, self.kt, mu)
 
 

@@ -29,18 +29,18 @@ class Material:
         object.__setattr__(self, "density", d)
 
     @classmethod
-    def glass(cls) -> "Material":
+    def glass(cls) -> Material:
         """Glass beads: E = 70 GPa, ν = 0.3, μ = 0.3, ρ_s = 2500 kg/m³."""
         return cls(HertzMindlin(70e9, 0.3, 0.3), 2500.0, "glass")
 
-    def with_law(self, law: Law) -> "Material":
+    def with_law(self, law: Law) -> Material:
         return replace(self, law=law)
 
     def to_dict(self) -> dict:
         return {"name": self.name, "density": self.density, "law": self.law.to_dict()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Material":
+    def from_dict(cls, d: dict) -> Material:
         try:
             return cls(law_from_dict(d["law"]), float(d["density"]), str(d.get("name", "")))
         except KeyError as exc:
@@ -174,7 +174,7 @@ class Packing:
         return self.packing_fraction * self.material.density
 
     # transformations ------------------------------------------------------------------
-    def wrapped(self) -> "Packing":
+    def wrapped(self) -> Packing:
         """Same packing with positions mapped into the primary cell (contact images adjusted)."""
         s = self.box.fractional(self.positions)
         shift = np.floor(s).astype(np.int64)
@@ -183,19 +183,19 @@ class Packing:
             cf = replace(cf, image=cf.image + shift[cf.j] - shift[cf.i])
         return replace(self, positions=self.box.cartesian(s - shift), contact_forces=cf)
 
-    def deformed(self, gradient) -> "Packing":
+    def deformed(self, gradient) -> Packing:
         """Packing under an affine deformation gradient ``gradient`` (3, 3) of cell and centres."""
         f = np.asarray(gradient, dtype=float)
         return replace(self, positions=self.positions @ f.T, box=self.box.deformed(f))
 
-    def scaled(self, factor: float) -> "Packing":
+    def scaled(self, factor: float) -> Packing:
         """Centres and cell scaled by ``factor`` (radii unchanged), e.g. the 1.005 dilation of state C."""
         return self.deformed(np.eye(3) * float(factor))
 
-    def with_material(self, material: Material) -> "Packing":
+    def with_material(self, material: Material) -> Packing:
         return replace(self, material=material)
 
-    def with_forces(self, contact_forces: ContactForces | None) -> "Packing":
+    def with_forces(self, contact_forces: ContactForces | None) -> Packing:
         return replace(self, contact_forces=contact_forces)
 
     def __repr__(self) -> str:

@@ -45,8 +45,15 @@ import scipy.sparse as sp
 
 from .errors import IndefiniteStiffnessError, InputError, SingularStiffnessError, StiffnessError
 from .linalg import Factor, Symbolic, amg_available, cholmod_available, factorize, multigrid, pcg, rebuild
-from .reduction import (ITERATIVE_TOLERANCE, MECHANISM_SHIFT, ReducedSolver, Reduction, is_symmetric,
-                        iterative_solver, near_null_space)
+from .reduction import (
+    ITERATIVE_TOLERANCE,
+    MECHANISM_SHIFT,
+    ReducedSolver,
+    Reduction,
+    is_symmetric,
+    iterative_solver,
+    near_null_space,
+)
 
 REUSE = ("hierarchy", "factor", "symbolic")
 #: Gap (fraction of R_i + R_j) within which grain pairs enter the analyzed pattern of

@@ -257,7 +257,7 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None,
             r["q_p"] = moving_average(r["q_p"], r["eps_a"], smooth)
         for ax, (key, _) in zip(axes.flat, panels):
             ax.plot(r["eps_a"], r[key], color=col, lw=0.9, label=label)
-    for ax, (key, name) in zip(axes.flat, panels):
+    for ax, (_key, name) in zip(axes.flat, panels):
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
     if critical_q_p is not None:
@@ -334,7 +334,7 @@ def _label_colors(labels):
         families.setdefault(str(lab)[:1], []).append(lab)
     maps = ["Reds", "Blues", "Greens", "Purples", "Oranges", "Greys"]
     out = {}
-    for k, (fam, labs) in enumerate(families.items()):
+    for k, labs in enumerate(families.values()):
         cmap = colormaps[maps[k % len(maps)]]
         for m, lab in enumerate(labs):
             out[lab] = cmap(0.85 - 0.45 * m / max(len(labs) - 1, 1))

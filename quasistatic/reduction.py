@@ -30,7 +30,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .assembly import StiffnessSystem
-from .backbone import backbone_contacts, rattlers as find_rattlers
+from .backbone import backbone_contacts
+from .backbone import rattlers as find_rattlers
 from .contacts import Contacts
 from .errors import ConvergenceError, IndefiniteStiffnessError, SingularStiffnessError
 from .linalg import Factor, amg_available, factorize, iterative

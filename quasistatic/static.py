@@ -30,12 +30,13 @@ from functools import cached_property
 import scipy.sparse as sp
 
 from .assembly import SLIDING_MODES, StiffnessSystem, assemble
-from .backbone import backbone_contacts, coordination_backbone, rattlers as find_rattlers
+from .backbone import backbone_contacts, coordination_backbone
+from .backbone import rattlers as find_rattlers
 from .contacts import Contacts, find_contacts
 from .errors import InputError
 from .laws import Law, is_frictionless
 from .packing import Packing
-from .reduction import Reduction, ReducedSolver, is_symmetric, reduce_dofs, reduced_solver
+from .reduction import ReducedSolver, Reduction, is_symmetric, reduce_dofs, reduced_solver
 
 __all__ = ["StaticSystem", "static_system", "as_static_system"]
 

@@ -421,12 +421,12 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
     figdir = out.parent / f"{out.stem}_figures"
     figs = plot_study(samples, fit, figdir)
     rel = {k: Path(p).relative_to(out.parent).as_posix() for k, p in figs.items()}
-    p0 = min(r["pressure_target"] for s in samples for r in s.rows)
     L = [f"# Isotropic-state study: {folder}", "",
          f"{len(samples)} sample(s) in {folder}; moduli from the tangent stiffness matrix "
          "(`elastic_tensor` with its defaults: prestress terms on, contacts at the Coulomb limit elastic), "
          "as `quasistatic moduli` gives them. Units: Pa, MPa, m/s; x0 is the rattler fraction; "
-         "⟨n3²⟩, ⟨n3⁴⟩ are moments of the backbone contact normals along axis 3 (1/3 and 1/5 if isotropic); force residual: max net force on a grain / ⟨F_N⟩.", "",
+         "⟨n3²⟩, ⟨n3⁴⟩ are moments of the backbone contact normals along axis 3 (1/3 and 1/5 if isotropic); "
+         "force residual: max net force on a grain / ⟨F_N⟩.", "",
          "## Table at the lowest pressure", ""]
     L += _md_table(TABLE_HEADERS, table_rows(samples))
     L += ["", "## Wave speeds against pressure", "", f"![V_P and V_S against P]({rel['speeds']})", ""]
@@ -480,7 +480,7 @@ def write_report(folder, out=None, *, quiet: bool = True) -> Path:
     L += _md_table(["file", "written by quasistatic", "state", "seed", "N", "μ", "first packing made by", "pressures (Pa)"], rows)
     settings = {json.dumps(s.metadata.get("settings"), sort_keys=True) for s in samples}
     L += [""]
-    for k, js in enumerate(sorted(settings)):
+    for js in sorted(settings):
         who = [s.path.name for s in samples if json.dumps(s.metadata.get("settings"), sort_keys=True) == js]
         L += [f"MD settings of {', '.join(who)}:", "", "```json", json.dumps(json.loads(js), indent=1), "```", ""]
     data = {"samples": [{"file": s.path.name, "state": s.state, "seed": s.seed, "n_particles": s.n_particles,

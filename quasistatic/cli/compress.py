@@ -7,7 +7,13 @@ from pathlib import Path
 from ..errors import ConvergenceError
 from ._common import add_packing_arguments, positive_list
 from ._md import (
-    add_inertia_number, add_run_arguments, checkpoint_path, locked_outputs, md_settings, read_start, unconverged_path,
+    add_inertia_number,
+    add_run_arguments,
+    checkpoint_path,
+    locked_outputs,
+    md_settings,
+    read_start,
+    unconverged_path,
 )
 
 

@@ -27,6 +27,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     import loaders
+
     from ..io import guard_output, save
 
     guard_output(args.output, inputs=input_files(args))

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..errors import EquilibriumError, InputError
 from ..solver_defaults import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
 from ._common import (
-    add_option, add_packing_arguments, add_stiffness_options, missing_forces_hint, print_json, read_packing,
+    add_option,
+    add_packing_arguments,
+    add_stiffness_options,
+    missing_forces_hint,
+    print_json,
+    read_packing,
 )
 
 #: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.

@@ -5,7 +5,12 @@ from __future__ import annotations
 import sys
 
 from ._common import (
-    add_packing_arguments, add_stiffness_options, input_files, missing_forces_hint, print_json, read_packing,
+    add_packing_arguments,
+    add_stiffness_options,
+    input_files,
+    missing_forces_hint,
+    print_json,
+    read_packing,
     table,
 )
 

@@ -31,7 +31,8 @@ def run(args) -> int:
     guard_output(args.output, kind="folder", option="-o/--output")
     with output_lock(args.output):  # a second study of the same folder fails at once
         files = run_study(args.output, n=args.n, seeds=range(1, args.seeds + 1),
-                          states=[s for s in args.states.split(",") if s.strip()], pressures=positive_list(args.pressures, "--pressures", "(Pa)", increasing=True),
+                          states=[s for s in args.states.split(",") if s.strip()],
+                          pressures=positive_list(args.pressures, "--pressures", "(Pa)", increasing=True),
                           quiet=args.quiet, md_progress=args.md_progress and not args.quiet)
     print(f"{len(files)} file(s) in {args.output}/. Next: quasistatic report {args.output}")
     return 0

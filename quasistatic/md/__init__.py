@@ -18,8 +18,7 @@ require("numba")  # the kernels are compiled by numba: a clear error when it is 
 from .comparison import compare_triaxial  # noqa: E402
 from .dilatancy import StressDilatancy, dilatancy_curve, fit_stress_dilatancy, window_prediction  # noqa: E402
 from .engine import Check, Engine  # noqa: E402
-from .protocol import (  # noqa: E402
-    Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas)
+from .protocol import Criteria, Progress, Settings, compact, compress_isotropic, equilibrate, prepare_state, random_gas  # noqa: E402
 from .statistics import triaxial_summary  # noqa: E402
 from .tangent import TangentCheck, path_moduli, tangent_check  # noqa: E402
 from .triaxial import TriaxialResult, triaxial_compression  # noqa: E402

@@ -46,7 +46,7 @@ class StressDilatancy:
     eps_min: float
 
     @classmethod
-    def from_dict(cls, d: dict) -> "StressDilatancy":
+    def from_dict(cls, d: dict) -> StressDilatancy:
         """The relation from a dict holding its fields (extra keys ignored), e.g. a JSON record."""
         return cls(**{f: d[f] for f in cls.__dataclass_fields__})
 

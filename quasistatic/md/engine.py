@@ -23,11 +23,49 @@ from ..packing import ContactForces, Material, Packing
 from ..resources import MAX_GRAINS, require_memory
 from .forces import compute_forces
 from .integrate import kinetic, run_steps
-from .layout import (D_ALPHA, D_DT, D_NPOS, D_REBUILD, I_AXIS, I_FIRE, I_ISO, I_LAW, LAW_HERTZ, LAW_HERTZ_NO_AFFINE,
-                     LAW_HERTZ_NO_RESCALE, N_DYN, N_IPAR, N_OUT, N_PAR, O_EEL, O_HMAX, O_SIG, O_SIGK, O_SUMFN, P_C1,
-                     P_C2, P_C3, P_FIRE_ALPHA0, P_FIRE_DEC, P_FIRE_DTMAX, P_FIRE_DTMIN, P_FIRE_FALPHA, P_FIRE_INC,
-                     P_FIRE_NMIN, P_MTOT, P_MU, P_RATE, P_RATECAP, P_RMAX, P_SKIN, P_TARGET, P_TAU, P_TAUC, P_VOL,
-                     P_ZETA)
+from .layout import (
+    D_ALPHA,
+    D_DT,
+    D_NPOS,
+    D_REBUILD,
+    I_AXIS,
+    I_FIRE,
+    I_ISO,
+    I_LAW,
+    LAW_HERTZ,
+    LAW_HERTZ_NO_AFFINE,
+    LAW_HERTZ_NO_RESCALE,
+    N_DYN,
+    N_IPAR,
+    N_OUT,
+    N_PAR,
+    O_EEL,
+    O_HMAX,
+    O_SIG,
+    O_SIGK,
+    O_SUMFN,
+    P_C1,
+    P_C2,
+    P_C3,
+    P_FIRE_ALPHA0,
+    P_FIRE_DEC,
+    P_FIRE_DTMAX,
+    P_FIRE_DTMIN,
+    P_FIRE_FALPHA,
+    P_FIRE_INC,
+    P_FIRE_NMIN,
+    P_MTOT,
+    P_MU,
+    P_RATE,
+    P_RATECAP,
+    P_RMAX,
+    P_SKIN,
+    P_TARGET,
+    P_TAU,
+    P_TAUC,
+    P_VOL,
+    P_ZETA,
+)
 from .neighbours import build_pairs, contacts_first, touching, transfer_history, wrap_fractional
 
 #: bytes per grain of an MD engine, the lower side: a neighbour list of 12 N pairs (96 B
@@ -526,7 +564,7 @@ class Engine:
         return Packing(self.positions(), rad, self.box, material, metadata or {}, self.contact_forces())
 
     @classmethod
-    def from_packing(cls, packing: Packing, law: Law | None = None, **kwargs) -> "Engine":
+    def from_packing(cls, packing: Packing, law: Law | None = None, **kwargs) -> Engine:
         """Engine started from ``packing`` (its carried tangential springs included)."""
         law = packing.material.law if law is None else law
         p = packing.wrapped()
@@ -547,7 +585,7 @@ class Engine:
         return d
 
     @classmethod
-    def from_state_dict(cls, d: dict) -> "Engine":
+    def from_state_dict(cls, d: dict) -> Engine:
         from ..laws import law_from_dict
 
         self = cls.__new__(cls)

@@ -15,10 +15,43 @@ import numpy as np
 from numba import njit
 
 from .forces import pair_forces, scratch
-from .layout import (D_ALPHA, D_DT, D_NPOS, D_REBUILD, I_AXIS, I_FIRE, I_ISO, I_LAW, O_BMOD, O_EKIN, O_MOD,
-                     O_POWER, O_SIG, O_SIGK, P_C1, P_C2, P_C3, P_FIRE_ALPHA0, P_FIRE_DEC, P_FIRE_DTMAX,
-                     P_FIRE_DTMIN, P_FIRE_FALPHA, P_FIRE_INC, P_FIRE_NMIN, P_MTOT, P_MU, P_RATE, P_RATECAP,
-                     P_RMAX, P_SKIN, P_TARGET, P_TAU, P_TAUC, P_VOL, P_ZETA)
+from .layout import (
+    D_ALPHA,
+    D_DT,
+    D_NPOS,
+    D_REBUILD,
+    I_AXIS,
+    I_FIRE,
+    I_ISO,
+    I_LAW,
+    O_BMOD,
+    O_EKIN,
+    O_MOD,
+    O_POWER,
+    O_SIG,
+    O_SIGK,
+    P_C1,
+    P_C2,
+    P_C3,
+    P_FIRE_ALPHA0,
+    P_FIRE_DEC,
+    P_FIRE_DTMAX,
+    P_FIRE_DTMIN,
+    P_FIRE_FALPHA,
+    P_FIRE_INC,
+    P_FIRE_NMIN,
+    P_MTOT,
+    P_MU,
+    P_RATE,
+    P_RATECAP,
+    P_RMAX,
+    P_SKIN,
+    P_TARGET,
+    P_TAU,
+    P_TAUC,
+    P_VOL,
+    P_ZETA,
+)
 
 
 @njit(cache=True, inline="always")
