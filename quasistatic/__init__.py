@@ -5,11 +5,10 @@ Packing → Contacts → stiffness matrix → factorization → moduli / stabili
     import quasistatic as qs
     p = qs.lattice("fcc", cells=4, diameter=1e-3, overlap=1e-4)
     st = qs.static_system(p)          # contacts, rattlers, K, reduction: built once
-    qs.elastic_tensor(st)
+    qs.elastic_tensor(st), qs.stability(st), qs.texture(st)
 
-(``stability``, ``texture`` and ``classify`` share their names with their modules, whose
-import would rebind them on the package: call them from their modules,
-``from quasistatic.stability import stability``.)  The verbs are loaded on first use (PEP 562
+``qs.stability``, ``qs.texture`` and ``qs.classify`` are the modules of those names, made
+callable: ``qs.stability(p)`` calls the verb (quasistatic._verbs).  The verbs are loaded on first use (PEP 562
 ``__getattr__``), so ``import quasistatic`` and the command line's ``--help`` stay fast;
 ``prepare_state`` imports the MD kernels (numba).
 """
@@ -39,6 +38,7 @@ _LAZY = {
     "StabilityResult": "stability",
     "equilibrium_report": "equilibrium",
     "Texture": "texture",
+    "Classification": "classify",
     "static_system": "static", "StaticSystem": "static",
     "load": "io", "save": "io", "load_series": "io",
     "lattice": "lattices",
@@ -52,7 +52,15 @@ __all__ = [
 ]
 
 
+#: verbs whose module has their name: the package attribute is the (callable) module itself
+_VERB_MODULES = ("stability", "texture", "classify")
+
+__all__ += list(_VERB_MODULES)
+
+
 def __getattr__(name):
+    if name in _VERB_MODULES:
+        return importlib.import_module(f".{name}", __name__)  # also binds it on the package
     if name in _LAZY:
         value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
         globals()[name] = value

@@ -669,3 +669,8 @@ def leave_one_seed_out(table: ReferenceTable | None = None) -> CrossValidation:
         float(np.mean([r["label_speeds"] == r["state"] for r in rows])), float(np.sqrt(np.mean(err**2))),
         float(np.mean(sig)), float(np.sqrt(np.mean((err / sig) ** 2))), float(np.mean(np.abs(err) <= sig)),
         float(np.mean(np.abs(err) <= 2 * sig)))
+
+
+from ._verbs import callable_module  # noqa: E402  (qs.classify(...) calls the verb: quasistatic._verbs)
+
+callable_module(__name__, "classify")

@@ -646,3 +646,8 @@ def save_modes(result: StabilityResult, packing: Packing, path) -> None:
                 positions=packing.positions, radii=packing.radii, box=packing.box.matrix,
                 floppy_grains=np.array(result.floppy_grains, dtype=np.int64), verdict=np.array(result.verdict),
             )
+
+
+from ._verbs import callable_module  # noqa: E402  (qs.stability(...) calls the verb: quasistatic._verbs)
+
+callable_module(__name__, "stability")

@@ -345,3 +345,8 @@ def texture(
         what = "no contacts" if len(contacts) == 0 else f"no backbone contacts (all {n} grains are rattlers)"
         raise InputError(f"{what}: the texture is undefined")
     return texture_from_normals(sel.normal, z, axis=axis, bins=bins, which=which)
+
+
+from ._verbs import callable_module  # noqa: E402  (qs.texture(...) calls the verb: quasistatic._verbs)
+
+callable_module(__name__, "texture")

@@ -121,12 +121,22 @@ def test_system_arrays_are_read_only():
         st.backbone[0] = False
 
 
+@pytest.mark.filterwarnings("ignore::quasistatic.classify.ExtrapolationWarning")  # fcc is no A-D state
 def test_package_exports_the_main_verbs():
     import quasistatic as qs
 
-    for name in ("elastic_tensor", "equilibrium_report", "load", "save", "lattice", "static_system", "StaticSystem",
-                 "prepare_state"):
+    for name in ("elastic_tensor", "stability", "equilibrium_report", "texture", "classify", "load", "save",
+                 "lattice", "static_system", "StaticSystem", "prepare_state"):
         assert name in qs.__all__ and callable(getattr(qs, name)), name
-    r = qs.elastic_tensor(qs.lattice("fcc", 2, 1e-3, 1e-4))
-    assert r.shear_modulus > 0
+    p = qs.lattice("fcc", 2, 1e-3, 1e-4)
+    st = qs.static_system(p)
+    assert qs.elastic_tensor(st).shear_modulus > 0
+    assert qs.stability(st).verdict == "stable"  # the module of that name, called: its verb
+    assert qs.texture(st).n2 == pytest.approx(1 / 3)
+    assert qs.classify(qs.elastic_tensor(st)).label in "ABCD"
+    # and the modules stay modules
+    import quasistatic.stability as stability_module
+    from quasistatic.stability import StabilityResult, stability
+
+    assert stability_module is qs.stability and callable(stability) and isinstance(qs.stability(st), StabilityResult)
     assert Path(qs.__file__).name == "__init__.py"
