@@ -406,9 +406,12 @@ def _module_section(module, documented=()) -> list[str]:
     names = _public_names(module)
     if name == "quasistatic":  # the package re-exports the core names: list them, document them where they live
         rows = ["| name | defined in |", "|---|---|"]
-        for n in sorted(n for n in vars(module) if not n.startswith("_")):
+        # its __all__, resolved (the verbs load lazily: listing vars() would depend on what ran before)
+        for n in sorted(n for n in module.__all__ if not n.startswith("_")):
             obj = getattr(module, n)
-            if inspect.isclass(obj) or inspect.isfunction(obj):
+            if inspect.ismodule(obj):  # stability, texture, classify: the module, callable as its verb
+                rows.append(f"| {_code(n)} | [{_code(obj.__name__)}](#{_anchor(obj.__name__)}) (the module, callable) |")
+            elif inspect.isclass(obj) or inspect.isfunction(obj):
                 where = obj.__module__
                 rows.append(f"| {_code(n)} | [{_code(where)}](#{_anchor(where)}) |")
         version = getattr(module, "__version__", None)
