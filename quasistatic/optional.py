@@ -18,6 +18,9 @@ EXTRAS = {
     "numba": ("md", "the MD engine (prepare, compress, triaxial, study, demo)"),
     "matplotlib": ("plots", "pictures"),
     "networkx": ("network", "the contact network"),
+    "meshio": ("formats", "VTK output"),
+    "gsd": ("formats", "HOOMD-blue GSD files"),
+    "tqdm": ("progress", "progress bars"),
 }
 
 
