@@ -15,6 +15,8 @@ dx dy dz    x1 − x2, the separation (``pair/local p10 p11 p12`` of ``pair_styl
 Without ``columns`` the roles are read from the column names: the role names themselves
 (LAMMPS ``dump_modify colname``), or compute IDs named after them: ``c_ids[1] c_ids[2]``,
 ``c_fn``, ``c_f[1..3]``, ``c_ft[1..3]``, ``c_del[1..3]`` (see tests/data/README.md).
+``columns`` may also name a preset of :data:`PRESETS` (the usual set-ups, whatever the
+compute IDs): ``granular``, ``gran-history``, ``liggghts``.
 
 The normal force is ``fn``, else the normal component of ``f``; the tangential force is
 ``ft`` projected on the tangent plane, else the tangential part of ``f``; with neither the
@@ -36,6 +38,22 @@ from ._lammps import frame_starts, pick_frame, read_frame_header
 ROLES = ("id1", "id2", "fn", "fx", "fy", "fz", "ftx", "fty", "ftz", "dx", "dy", "dz")
 _ALIASES = {"c_ids[1]": "id1", "c_ids[2]": "id2", "c_fn": "fn", "c_f[1]": "fx", "c_f[2]": "fy", "c_f[3]": "fz",
             "c_ft[1]": "ftx", "c_ft[2]": "fty", "c_ft[3]": "ftz", "c_del[1]": "dx", "c_del[2]": "dy", "c_del[3]": "dz"}
+#: Named column layouts of the usual set-ups: preset → {column count: roles}.  A preset
+#: fits a dump of one of its column counts; another count is an error naming the line (the
+#: counts of different presets differ, so a wrong preset is always caught).
+PRESETS = {
+    # pair_style granular: property/local patom1 patom2; pair/local [dist] force p1 p2 p3 p10 p11 p12
+    # (p1-p3 the tangential force on atom 1, p10-p12 x1 - x2: the pair style's single() quantities)
+    "granular": {9: "id1,id2,fn,ftx,fty,ftz,dx,dy,dz",
+                 10: "id1,id2,skip,fn,ftx,fty,ftz,dx,dy,dz"},
+    # pair_style gran/hooke, gran/hooke/history, gran/hertz/history: patom1 patom2; pair/local
+    # [dist] force p1 p2 p3 (p1-p3 the tangential force on atom 1; these styles give no x1 - x2)
+    "gran-history": {6: "id1,id2,fn,ftx,fty,ftz",
+                     7: "id1,id2,skip,fn,ftx,fty,ftz"},
+    # LIGGGHTS compute pair/gran/local id force force_normal force_tangential: id1 id2 and a
+    # periodicity flag, then the three forces on atom 1 (total, normal, tangential)
+    "liggghts": {12: "id1,id2,skip,fx,fy,fz,skip,skip,skip,ftx,fty,ftz"},
+}
 #: A pair farther apart than (1 + SEPARATION_TOLERANCE)(R_i + R_j) is not a contact of the packing.
 SEPARATION_TOLERANCE = 1e-3
 
@@ -44,6 +62,14 @@ def _roles(tf: TextFile, names: list[str], columns, line: int) -> dict:
     """{role: column index}."""
     if columns is None:
         roles = [n if n in ROLES else _ALIASES.get(n.lower()) for n in names]
+    elif isinstance(columns, str) and columns.strip().lower() in PRESETS:
+        name = columns.strip().lower()
+        layouts = PRESETS[name]
+        if len(names) not in layouts:
+            counts = " or ".join(str(c) for c in sorted(layouts))
+            raise tf.error(line, f"columns={name}: the preset fits {counts} columns, the file has {len(names)} "
+                                 f"({' '.join(names)}); see docs/loaders.md or give the roles one per column")
+        roles = layouts[len(names)].split(",")
     else:
         roles = [c.strip() for c in columns.split(",")] if isinstance(columns, str) else [str(c) for c in columns]
         if len(roles) != len(names):
@@ -51,7 +77,8 @@ def _roles(tf: TextFile, names: list[str], columns, line: int) -> dict:
                              f"of {tf.path} ({' '.join(names)})")
         for r in roles:
             if r not in ROLES + ("skip", "-"):
-                raise InputError(f"columns: unknown role {r!r}; known: {', '.join(ROLES)}, skip")
+                raise InputError(f"columns: unknown role {r!r}; known: {', '.join(ROLES)}, skip; "
+                                 f"or a preset: {', '.join(PRESETS)}")
     out = {}
     for k, r in enumerate(roles):
         if r in (None, "skip", "-"):

@@ -84,8 +84,10 @@ def add_reader_options(p, former_index: tuple = ()) -> None:
                         "them a frictional packing carries no tangential forces)")
     p.add_argument("--forces-format", default=None, help="format of --forces (default: detected)")
     p.add_argument("--columns", default=None, metavar="ROLES",
-                   help="LAMMPS local dump: meaning of each column, e.g. id1,id2,fn,ftx,fty,ftz,dx,dy,dz "
-                        "(skip for unused)")
+                   help="LAMMPS local dump: a preset (granular: pair_style granular, patom1 patom2 [dist] force "
+                        "p1 p2 p3 p10 p11 p12; gran-history: pair_style gran/*, patom1 patom2 [dist] force p1 p2 p3; "
+                        "liggghts: pair/gran/local id force force_normal force_tangential), or the meaning of each "
+                        "column, e.g. id1,id2,fn,ftx,fty,ftz,dx,dy,dz (skip for unused); see docs/loaders.md")
     p.add_argument("--force-on", type=int, choices=(1, 2), default=None,
                    help="LAMMPS local dump: the force columns act on atom 1 (due to 2, LAMMPS and LIGGGHTS; "
                         "default) or on atom 2")
