@@ -507,7 +507,8 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
             raise tf.error(
                 int(rows[k]),
                 f"grain at fractional coordinates {np.round(s[k], 3).tolist()} lies more than one cell "
-                f"outside the box given at line {box_line}: wrong box, wrong units, or unwrapped coordinates",
+                f"outside the box {f'given at line {box_line}' if box_line else 'given as the box= option (--box)'}: "
+                "wrong box, wrong units, or unwrapped coordinates",
             )
     shift = np.floor(s)
     s = s - shift

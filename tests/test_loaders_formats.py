@@ -107,3 +107,64 @@ def test_preset_from_the_cli(capsys):
     code = main(["info", str(DATA / "lig.dump"), "--box", str(DATA / "hm.data"), "--forces", str(DATA / "lig.local"),
                  "--columns", "liggghts", "--json"])
     assert code == 0 and "216" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------ headed plain text ---
+def _grains():
+    rng = np.random.default_rng(3)
+    grid = np.stack(np.meshgrid(np.arange(3), np.arange(2), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    pos = (grid + 0.5) * [1e-2 / 3, 5e-3, 5e-3] + rng.uniform(-1e-4, 1e-4, (12, 3))
+    rad = rng.uniform(1e-3, 1.2e-3, 12)
+    ids = rng.permutation(np.arange(5, 17))
+    return ids, pos.tolist(), rad.tolist()
+
+
+def test_plain_comment_header_with_ids_any_column_order(tmp_path):
+    ids, pos, rad = _grains()
+    vel = np.zeros((12, 3))
+    a = tmp_path / "a.txt"
+    a.write_text("# id x y z r vx vy vz\n" + "".join(
+        f"{i} {p[0]!r} {p[1]!r} {p[2]!r} {r!r} {v[0]} {v[1]} {v[2]}\n" for i, p, r, v in zip(ids, pos, rad, vel)))
+    b = tmp_path / "b.txt"  # the same grains, columns shuffled, rows in another order
+    perm = np.random.default_rng(5).permutation(12)
+    b.write_text("# vz r z id vy x vx y\n" + "".join(
+        f"0 {rad[k]!r} {pos[k][2]!r} {ids[k]} 0 {pos[k][0]!r} 0 {pos[k][1]!r}\n" for k in perm))
+    pa = loaders.read(a, box="0.01")
+    pb = loaders.read(b, box="0.01")
+    pos, rad, order = np.array(pos), np.array(rad), np.argsort(ids)
+    np.testing.assert_allclose(pa.positions, pos[order], rtol=1e-15)  # wrapping: to the last bit
+    np.testing.assert_array_equal(pa.radii, rad[order])
+    np.testing.assert_array_equal(pb.positions, pa.positions)
+    np.testing.assert_array_equal(pb.radii, pa.radii)
+    assert pa.metadata["source"]["ids"] == sorted(int(i) for i in ids)
+
+
+def test_plain_csv_header_with_ids(tmp_path):
+    ids, pos, rad = _grains()
+    f = tmp_path / "g.csv"
+    f.write_text("id,x,y,z,radius\n" + "".join(f"{i},{p[0]!r},{p[1]!r},{p[2]!r},{r!r}\n"
+                                               for i, p, r in zip(ids, pos, rad)))
+    p = loaders.read(f, box=[0.01, 0.01, 0.01])
+    np.testing.assert_allclose(p.positions, np.array(pos)[np.argsort(ids)], rtol=1e-15)
+    # from the CLI, the cell from --box
+    assert main(["info", str(f), "--box", "0.01"]) == 0
+
+
+def test_plain_header_errors(tmp_path):
+    ids, pos, rad = _grains()
+    f = tmp_path / "m.txt"
+    f.write_text("# id x y r\n" + "".join(f"{i} {p[0]!r} {p[1]!r} {r!r}\n" for i, p, r in zip(ids, pos, rad)))
+    with pytest.raises(FileFormatError, match=r"m\.txt, line 1: missing column 'z' in the header 'id x y r'"):
+        loaders.read(f, box="0.01")
+    rows = [f"{i} {p[0]!r} {p[1]!r} {p[2]!r} {r!r}" for i, p, r in zip(ids, pos, rad)]
+    rows[7] = f"{ids[2]} 0.005 0.005 0.005 0.0005"
+    f.write_text("# id x y z r\n" + "\n".join(rows) + "\n")
+    with pytest.raises(FileFormatError, match=rf"m\.txt, line 9: grain id {ids[2]} appears twice \(lines 4 and 9\)"):
+        loaders.read(f, box="0.01")
+
+
+def test_plain_grain_outside_the_box_option_says_so(tmp_path):
+    f = tmp_path / "o.txt"
+    f.write_text("# id x y z r\n1 0.001 0.001 0.001 0.0005\n2 0.05 0.001 0.001 0.0005\n")
+    with pytest.raises(FileFormatError, match=r"o\.txt, line 3: .*outside the box given as the box= option \(--box\)"):
+        loaders.read(f, box="0.01")
