@@ -3,7 +3,8 @@
 ``read(path, format=None, **options)`` reads any format of :data:`FORMATS` (detected from
 the content, then the suffix, when ``format`` is None); ``forces=`` attaches the contact
 forces of a companion file (a LAMMPS local dump or a YADE interactions export).
-``write(path, packing, format=None, **options)`` writes LAMMPS data / dump, extended XYZ,
+HOOMD-blue GSD files are read through the ``gsd`` package, LAMMPS binary restarts through
+LAMMPS (``lmp -r2data``).  ``write(path, packing, format=None, **options)`` writes LAMMPS data / dump, extended XYZ,
 plain text or quasistatic HDF5.  Every reader converts to SI once and records what it
 read in ``packing.metadata["source"]`` (file, format, units, frame, timestep, ids).
 
@@ -21,9 +22,14 @@ from pathlib import Path
 from quasistatic.errors import FileFormatError, InputError
 from quasistatic.packing import ContactForces, Packing
 
-from . import lammps_data, lammps_dump, lammps_local, plain, units, xyz, yade
+from . import hoomd, lammps_data, lammps_dump, lammps_local, lammps_restart, plain, units, xyz, yade
 from ._common import LoaderWarning, decode_head, read_bytes
 from .units import UNIT_SYSTEMS, get_units
+
+
+def _binary(head: str) -> bool:
+    """The text sniffer of a binary format: never (its ``sniff_bytes`` looks at the bytes)."""
+    return False
 
 
 @dataclass(frozen=True)
@@ -41,6 +47,8 @@ class Format:
     read: Callable | None = None
     read_forces: Callable | None = None
     write: Callable | None = None
+    #: for binary formats: ``sniff_bytes(first bytes) -> bool`` (``sniff`` sees text)
+    sniff_bytes: Callable[[bytes], bool] | None = None
 
     @property
     def kind(self) -> str:
@@ -62,6 +70,10 @@ FORMATS: dict[str, Format] = {f.name: f for f in (
            xyz.sniff, xyz.read, None, xyz.write),
     Format("plain", "text/CSV columns x y z r, cell in '# box ...' or box=", (".csv", ".txt", ".dat"),
            plain.sniff, plain.read, None, plain.write),
+    Format("gsd", "HOOMD-blue GSD trajectory (gsd package)", (".gsd",),
+           _binary, hoomd.read, None, None, hoomd.sniff_bytes),
+    Format("lammps_restart", "LAMMPS binary restart file (converted by lmp -r2data)", (".restart",),
+           _binary, lammps_restart.read, None, None, lammps_restart.sniff_bytes),
 )}
 _ALIASES = {"dump": "lammps_dump", "lammps": "lammps_dump", "data": "lammps_data", "local": "lammps_local",
             "extxyz": "xyz", "csv": "plain", "text": "plain", "txt": "plain"}
@@ -92,6 +104,9 @@ def detect(path) -> str:
     raw = read_bytes(path, _HEAD_BYTES)
     if raw[:8] == b"\x89HDF\r\n\x1a\n":
         return "quasistatic"
+    for f in FORMATS.values():
+        if f.sniff_bytes is not None and f.sniff_bytes(raw):
+            return f.name
     head = decode_head(raw)
     for name in ("lammps_dump", "lammps_local", "yade_interactions", "yade", "xyz", "lammps_data", "plain"):
         if FORMATS[name].sniff(head):

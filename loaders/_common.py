@@ -466,11 +466,12 @@ def uniform_density(tf: TextFile, rho: np.ndarray, volumes: np.ndarray) -> float
 
 def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line: int | None,
                   unwrapped: bool = False, material: Material, metadata: dict,
-                  contact_forces: ContactForces | None = None) -> Packing:
+                  contact_forces: ContactForces | None = None, box_from: str | None = None) -> Packing:
     """Validated Packing with positions (N, 3) m wrapped into the cell.
 
     ``rows`` (N,) are the 1-based file lines of the grains, ``box_line`` that of the box, both
-    for error messages.  Unless ``unwrapped``, a grain more than one cell outside the box is
+    for error messages (``box_from``: where the box came from, when not a line or the box=
+    option).  Unless ``unwrapped``, a grain more than one cell outside the box is
     an error (a wrong box or wrong units, far likelier than a real grain there).
     Contact images of ``contact_forces`` are taken relative to the given positions and
     adjusted to the wrapped ones.
@@ -504,11 +505,11 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
         far = np.any((s < -FAR) | (s >= 1.0 + FAR), axis=1)
         if far.any():
             k = int(np.argmax(far))
+            given = box_from or (f"given at line {box_line}" if box_line else "given as the box= option (--box)")
             raise tf.error(
                 int(rows[k]),
                 f"grain at fractional coordinates {np.round(s[k], 3).tolist()} lies more than one cell "
-                f"outside the box {f'given at line {box_line}' if box_line else 'given as the box= option (--box)'}: "
-                "wrong box, wrong units, or unwrapped coordinates",
+                f"outside the box {given}: wrong box, wrong units, or unwrapped coordinates",
             )
     shift = np.floor(s)
     s = s - shift

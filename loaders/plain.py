@@ -13,7 +13,8 @@ non-comment line names the columns (``x y z r``, ``radius`` or ``d``/``diameter`
 extra columns ignored), or else a comment line before the data that names them
 (``# id x y z r vx vy vz``); without either the columns are x y z r.  With an ``id`` column,
 grain k is the row of the k-th smallest id (ids unique integers, recorded in
-``metadata["source"]["ids"]`` unless 1…N).  Separators: commas or whitespace.  ``units``: length unit (m by default; mm, cm, um, or a LAMMPS style).
+``metadata["source"]["ids"]`` unless 1…N).  Separators: commas or whitespace.  ``units``:
+length unit (m by default; mm, cm, um, or a LAMMPS style).
 """
 
 from __future__ import annotations
@@ -26,8 +27,17 @@ from quasistatic.errors import InputError
 from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import (TextFile, box_option, build_packing, check_unique_ids, fmt17, ids_metadata, make_material,
-                      parse_box, source_metadata)
+from ._common import (
+    TextFile,
+    box_option,
+    build_packing,
+    check_unique_ids,
+    fmt17,
+    ids_metadata,
+    make_material,
+    parse_box,
+    source_metadata,
+)
 from .units import get_units
 
 _BOX = re.compile(r"^#\s*box\b[:=]?\s*(.*)$", re.I)

@@ -4,7 +4,6 @@ the warning on coarse positions."""
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import pytest
 import loaders
 from loaders.lammps_local import PRESETS
 from quasistatic.cli import main
-from quasistatic.errors import FileFormatError
+from quasistatic.errors import FileFormatError, InputError
 
 DATA = Path(__file__).parent / "data"
 
@@ -168,3 +167,123 @@ def test_plain_grain_outside_the_box_option_says_so(tmp_path):
     f.write_text("# id x y z r\n1 0.001 0.001 0.001 0.0005\n2 0.05 0.001 0.001 0.0005\n")
     with pytest.raises(FileFormatError, match=r"o\.txt, line 3: .*outside the box given as the box= option \(--box\)"):
         loaders.read(f, box="0.01")
+
+
+# -------------------------------------------------------------------- HOOMD GSD ---
+def _write_gsd(path, frames):
+    """A GSD file written by gsd itself: frames of (box [Lx, Ly, Lz, xy, xz, yz], positions, diameters)."""
+    gsd_hoomd = pytest.importorskip("gsd.hoomd")
+    with gsd_hoomd.open(str(path), mode="w") as traj:
+        for step, (box, pos, diam) in enumerate(frames):
+            f = gsd_hoomd.Frame()
+            f.configuration.step = 1000 * step
+            f.configuration.box = box
+            f.particles.N = len(pos)
+            f.particles.position = pos
+            f.particles.diameter = diam
+            traj.append(f)
+    return path
+
+
+def _hoomd_grains(box, seed=0):
+    """Fractional coordinates, HOOMD positions (centred box, float32) and diameters of 8 grains."""
+    rng = np.random.default_rng(seed)
+    s = (np.stack(np.meshgrid(*[np.arange(2)] * 3, indexing="ij"), -1).reshape(-1, 3) * 0.5 + 0.25
+         + rng.uniform(-0.05, 0.05, (8, 3)))
+    from loaders.hoomd import cell_matrix
+    h = cell_matrix(box)
+    pos = ((s - 0.5) @ h.T).astype(np.float32)
+    return h, pos, rng.uniform(0.8, 0.9, 8).astype(np.float32)
+
+
+@pytest.mark.parametrize("box", [[4.0, 5.0, 6.0, 0.0, 0.0, 0.0], [4.0, 5.0, 6.0, 0.3, -0.2, 0.1]],
+                         ids=["orthorhombic", "triclinic"])
+def test_gsd_round_trip_through_gsd(tmp_path, box):
+    h, pos, diam = _hoomd_grains(box)
+    _, pos0, diam0 = _hoomd_grains([4.0, 4.0, 4.0, 0, 0, 0], seed=1)
+    f = _write_gsd(tmp_path / "t.gsd", [([4.0, 4.0, 4.0, 0, 0, 0], pos0, diam0), (box, pos, diam)])
+    assert loaders.detect(f) == "gsd"
+    from loaders.hoomd import cell_matrix
+    box = np.asarray(box, dtype=np.float32).astype(float)  # GSD stores the box in single precision
+    h = cell_matrix(box)
+    p = loaders.read(f, units="mm")
+    np.testing.assert_allclose(p.box.matrix, h * 1e-3, rtol=1e-15)
+    # a1 = (Lx, 0, 0), a2 = (xy Ly, Ly, 0), a3 = (xz Lz, yz Lz, Lz): HOOMD's convention
+    np.testing.assert_allclose(p.box.matrix[:, 1], np.array([box[3] * box[1], box[1], 0]) * 1e-3, rtol=1e-15)
+    np.testing.assert_allclose(p.box.matrix[:, 2], np.array([box[4] * box[2], box[5] * box[2], box[2]]) * 1e-3,
+                               rtol=1e-15)
+    expect = (pos.astype(float) + h.sum(axis=1) / 2) * 1e-3
+    np.testing.assert_allclose(p.positions, expect, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(p.radii, diam.astype(float) / 2 * 1e-3)
+    src = p.metadata["source"]
+    assert (src["format"], src["frame"], src["timestep"], src["units"]) == ("gsd", 1, 1000, "mm")
+    first = loaders.read(f, frame=0)
+    np.testing.assert_array_equal(first.radii, diam0.astype(float) / 2)
+    np.testing.assert_array_equal(loaders.read(f, frame=-2).positions, first.positions)
+
+
+def test_gsd_from_the_cli_and_errors(tmp_path, capsys):
+    box = [4.0, 4.0, 4.0, 0, 0, 0]
+    _, pos, diam = _hoomd_grains(box)
+    f = _write_gsd(tmp_path / "t.gsd", [(box, pos, diam)])
+    assert main(["info", str(f), "--index", "0", "--json"]) == 0
+    assert '"gsd"' in capsys.readouterr().out
+    with pytest.raises(InputError, match="frame 3 out of range"):
+        loaders.read(f, frame=3)
+    gsd_hoomd = pytest.importorskip("gsd.hoomd")
+    nodiam = tmp_path / "n.gsd"
+    with gsd_hoomd.open(str(nodiam), mode="w") as traj:
+        fr = gsd_hoomd.Frame()
+        fr.configuration.box = box
+        fr.particles.N = 8
+        fr.particles.position = pos
+        traj.append(fr)
+    with pytest.raises(FileFormatError, match=r"n\.gsd, frame 0: no particles/diameter"):
+        loaders.read(nodiam)
+    bad = tmp_path / "b.gsd"
+    bad.write_bytes(bytes.fromhex("df65df65df65df65") + b"\0" * 40)
+    with pytest.raises(FileFormatError, match=r"b\.gsd: not a readable HOOMD GSD file"):
+        loaders.read(bad)
+
+
+# -------------------------------------------------------------- LAMMPS restart ---
+def _restart(tmp_path) -> Path:
+    """A file that starts as LAMMPS's restart files do: the C int 16, then its magic string."""
+    f = tmp_path / "run.restart"
+    f.write_bytes((16).to_bytes(4, "little") + b"LammpS RestartT\0" + bytes(range(256)))
+    return f
+
+
+def test_restart_without_lammps_says_what_to_install(tmp_path, monkeypatch):
+    from quasistatic.errors import MissingDependencyError
+    f = _restart(tmp_path)
+    assert loaders.detect(f) == "lammps_restart"
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    with pytest.raises(MissingDependencyError, match=r"run\.restart: a LAMMPS binary restart file.*needs the program "
+                                                     r"'lmp' on PATH \(install LAMMPS.*lmp -r2data run\.restart run\.data"):
+        loaders.read(f)
+    assert main(["info", str(f)]) == 2
+
+
+def test_restart_converted_by_lmp(tmp_path, monkeypatch):
+    """A fake lmp first on PATH: the invocation and the reading of the data file it writes."""
+    f = _restart(tmp_path)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    log = tmp_path / "args.txt"
+    lmp = bin_dir / "lmp"
+    lmp.write_text(f'#!/bin/sh\necho "$@" > "{log}"\n[ "$3" = "-r2data" ] || exit 1\n'
+                   f'cp "{DATA / "hm.data"}" "$5"\n')
+    lmp.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{Path('/usr/bin')}:{Path('/bin')}")
+    p = loaders.read(f)
+    assert log.read_text().split()[:4] == ["-log", "none", "-r2data", str(f.resolve())]
+    ref = loaders.read(DATA / "hm.data")
+    np.testing.assert_array_equal(p.positions, ref.positions)
+    np.testing.assert_array_equal(p.radii, ref.radii)
+    src = p.metadata["source"]
+    assert (src["file"], src["format"], src["converted_by"]) == (str(f), "lammps_restart", "lmp -r2data")
+    # LAMMPS failing: its ERROR line in the message
+    lmp.write_text('#!/bin/sh\necho "ERROR: Invalid LAMMPS restart file (src/read_restart.cpp:630)"\nexit 1\n')
+    with pytest.raises(FileFormatError, match=r"run\.restart: 'lmp -r2data' failed \(exit status 1\): ERROR: Invalid"):
+        loaders.read(f)
