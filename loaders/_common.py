@@ -525,6 +525,48 @@ def build_packing(tf: TextFile, positions, radii, box_matrix, *, rows, box_line:
         raise tf.error(box_line, str(exc)) from None
 
 
+#: Positions printed coarser than this fraction of the mean overlap are warned about: the
+#: overlaps (h/d ~ 1e-4) and with them the contacts and forces are lost in the rounding.
+COARSE_RESOLUTION = 1e-2
+_RESOLUTION_SAMPLE = 3000
+
+
+def text_resolution(tokens) -> float:
+    """Resolution of printed decimal numbers (array of str, file units): the median over (at
+    most the first 3000 of) them of the place value of the last printed digit, e.g. 1e-8 for
+    '0.00123457' or '1.23457e-03'.  The median, because an exact value printed short ('0.5',
+    by a shortest round-trip writer) says nothing of the file's precision."""
+    res = []
+    for t in np.asarray(tokens, dtype=str).ravel()[:_RESOLUTION_SAMPLE]:
+        mant, _, exp = t.lower().partition("e")
+        try:
+            e = int(exp) if exp else 0
+        except ValueError:
+            continue
+        dot = mant.find(".")
+        res.append(10.0 ** (e - (len(mant) - dot - 1 if dot >= 0 else 0)))
+    return float(np.median(res)) if res else 0.0
+
+
+def warn_coarse_positions(tf: TextFile, packing: Packing, resolution: float) -> None:
+    """A :class:`LoaderWarning` naming the file when the positions' ``resolution`` (m) is
+    above COARSE_RESOLUTION × the mean overlap of the packing's touching pairs."""
+    from quasistatic.contacts import find_contacts
+
+    if not resolution > 0:
+        return
+    try:
+        overlap = find_contacts(packing, use_carried_forces=False, max_overlap=np.inf).overlap
+    except InputError:  # an absurd packing: the analysis will say why
+        return
+    if len(overlap) and resolution > COARSE_RESOLUTION * float(overlap.mean()):
+        import warnings
+        warnings.warn(f"{tf.path}: positions are printed to {resolution:.3g} m, not small against the mean overlap "
+                      f"of the touching grains ({float(overlap.mean()):.3g} m): contacts and forces are lost in the "
+                      "rounding; write the file at full precision (LAMMPS: dump_modify format float %.17g)",
+                      LoaderWarning, stacklevel=4)
+
+
 def _check_coincident(tf: TextFile, positions: np.ndarray, rows: np.ndarray) -> None:
     """Error naming both lines if two grains sit at exactly the same (wrapped) place: a
     duplicated line, which the analysis would otherwise meet as a full overlap."""

@@ -21,7 +21,7 @@ from quasistatic.errors import FileFormatError, InputError
 from quasistatic.optional import require
 from quasistatic.packing import Packing
 
-from ._common import build_packing, make_material, source_metadata
+from ._common import build_packing, make_material, source_metadata, warn_coarse_positions
 from .units import get_units
 
 #: First bytes of every GSD file: the uint64 0x65DF65DF65DF65DF, little-endian.
@@ -90,8 +90,12 @@ def read(path, *, frame=None, units=None, law=None, density=None) -> Packing:
         material = make_material(law, density)
     except InputError as exc:
         raise gf.error(None, str(exc)) from None
-    return build_packing(gf, pos * u.length, diam / 2 * u.length, h * u.length, rows=np.arange(1, len(pos) + 1),
-                         box_line=None, box_from="of configuration/box", material=material, metadata=meta)
+    packing = build_packing(gf, pos * u.length, diam / 2 * u.length, h * u.length, rows=np.arange(1, len(pos) + 1),
+                            box_line=None, box_from="of configuration/box", material=material, metadata=meta)
+    # GSD stores single precision: the resolution is the float spacing at the coordinates
+    raw = np.abs(np.asarray(snap.particles.position).reshape(-1))
+    warn_coarse_positions(gf, packing, float(np.median(np.spacing(raw))) * u.length if raw.size else 0.0)
+    return packing
 
 
 def sniff_bytes(head: bytes) -> bool:

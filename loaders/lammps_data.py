@@ -28,7 +28,9 @@ from ._common import (
     ids_metadata,
     make_material,
     source_metadata,
+    text_resolution,
     uniform_density,
+    warn_coarse_positions,
 )
 from ._lammps import lammps_cell
 from .units import get_units
@@ -196,7 +198,10 @@ def read(path, *, units=None, law=None, density=None, atom_style=None) -> Packin
         material = make_material(law, density, file_density)
     except InputError as exc:
         raise tf.error(None, str(exc)) from None
-    return build_packing(tf, pos, radii, h * u.length, rows=rows, box_line=box_line, material=material, metadata=meta)
+    packing = build_packing(tf, pos, radii, h * u.length, rows=rows, box_line=box_line, material=material,
+                            metadata=meta)
+    warn_coarse_positions(tf, packing, text_resolution(tok[:, 4:7]) * u.length)
+    return packing
 
 
 def write(path, packing: Packing, *, units: str = "si") -> None:

@@ -29,7 +29,9 @@ from ._common import (
     ids_metadata,
     make_material,
     source_metadata,
+    text_resolution,
     uniform_density,
+    warn_coarse_positions,
 )
 from ._lammps import bounds_lines, lammps_cell, pick_frame, read_frame_header
 from .units import get_units
@@ -60,6 +62,7 @@ class AtomFrame:
     box_line: int
     units: str
     first_row: int = 0   # 1-based line of the "ITEM: ATOMS" header
+    resolution: float = 0.0  # m, of the printed positions (loaders._common.text_resolution)
 
 
 def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, AtomFrame]:
@@ -91,7 +94,9 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
     if pset is None:
         raise tf.error(hdr.first_row, "missing position columns: need x y z, xu yu zu, xs ys zs or xsu ysu zsu")
     pos = col(pset)
+    resolution = text_resolution(tok[:, [cols.index(n) for n in pset]]) * u.length
     if pset[0].startswith("xs"):
+        resolution *= float(np.abs(hdr.matrix).max())
         pos = pos @ hdr.matrix.T
     else:
         pos = pos - hdr.origin
@@ -126,7 +131,7 @@ def read_frame(path, frame=None, timestep=None, units=None) -> tuple[TextFile, A
         hdr.timestep, k, hdr.matrix * u.length, ids[order], rows[order], pos[order] * u.length,
         pset[0].endswith("u"), None if radii is None else radii[order] * u.length,
         None if types is None else types[order], None if masses is None else masses[order],
-        {n: v[order] for n, v in vectors.items()}, cols, hdr.box_line, u.name, hdr.first_row,
+        {n: v[order] for n, v in vectors.items()}, cols, hdr.box_line, u.name, hdr.first_row, resolution,
     )
     return tf, af
 
@@ -190,8 +195,10 @@ def read(path, *, frame=None, timestep=None, units=None, law=None, density=None,
         material = make_material(law, density, file_density)
     except InputError as exc:
         raise tf.error(None, str(exc)) from None
-    return build_packing(tf, af.positions, radii, af.matrix, rows=af.rows, box_line=af.box_line,
-                         unwrapped=af.unwrapped, material=material, metadata=meta)
+    packing = build_packing(tf, af.positions, radii, af.matrix, rows=af.rows, box_line=af.box_line,
+                            unwrapped=af.unwrapped, material=material, metadata=meta)
+    warn_coarse_positions(tf, packing, af.resolution)
+    return packing
 
 
 def _override_box(tf, af, box) -> np.ndarray:

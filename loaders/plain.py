@@ -37,6 +37,8 @@ from ._common import (
     make_material,
     parse_box,
     source_metadata,
+    text_resolution,
+    warn_coarse_positions,
 )
 from .units import get_units
 
@@ -166,8 +168,10 @@ def read(path, *, box=None, units=None, law=None, density=None) -> Packing:
         material = make_material(law, density)
     except InputError as exc:
         raise tf.error(None, str(exc)) from None
-    return build_packing(tf, pos, radii, box_m * u.length, rows=rows, box_line=box_line,
-                         material=material, metadata=meta)
+    packing = build_packing(tf, pos, radii, box_m * u.length, rows=rows, box_line=box_line,
+                            material=material, metadata=meta)
+    warn_coarse_positions(tf, packing, text_resolution(tok[:, :3]) * u.length)
+    return packing
 
 
 def write(path, packing: Packing, *, csv: bool | None = None) -> None:

@@ -19,7 +19,7 @@ from quasistatic.errors import InputError
 from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import TextFile, build_packing, fmt17, make_material, source_metadata
+from ._common import TextFile, build_packing, fmt17, make_material, source_metadata, text_resolution, warn_coarse_positions
 from .units import get_units
 
 
@@ -135,8 +135,10 @@ def read(path, *, frame=None, units=None, law=None, density=None) -> Packing:
         material = make_material(law, density)
     except InputError as exc:
         raise tf.error(None, str(exc)) from None
-    return build_packing(tf, pos, radii, lat.reshape(3, 3).T * u.length, rows=np.arange(s0 + 3, s0 + 3 + n),
-                         box_line=s0 + 2, material=material, metadata=meta)
+    packing = build_packing(tf, pos, radii, lat.reshape(3, 3).T * u.length, rows=np.arange(s0 + 3, s0 + 3 + n),
+                            box_line=s0 + 2, material=material, metadata=meta)
+    warn_coarse_positions(tf, packing, text_resolution(tok[:, pc:pc + 3]) * u.length)
+    return packing
 
 
 def write(path, packing: Packing, *, species: str = "G") -> None:

@@ -4,6 +4,7 @@ the warning on coarse positions."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -287,3 +288,47 @@ def test_restart_converted_by_lmp(tmp_path, monkeypatch):
     lmp.write_text('#!/bin/sh\necho "ERROR: Invalid LAMMPS restart file (src/read_restart.cpp:630)"\nexit 1\n')
     with pytest.raises(FileFormatError, match=r"run\.restart: 'lmp -r2data' failed \(exit status 1\): ERROR: Invalid"):
         loaders.read(f)
+
+
+# ------------------------------------------------------------ coarse positions ---
+def _rounded_dump(tmp_path, decimals: int) -> Path:
+    """tests/data/hm.dump with x y z printed to ``decimals`` decimals (m)."""
+    lines = (DATA / "hm.dump").read_text().splitlines()
+    head = next(k for k, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS"))
+    cols = lines[head].split()[2:]
+    xyz = [cols.index(c) for c in "xyz"]
+    for k in range(head + 1, len(lines)):
+        tok = lines[k].split()
+        for c in xyz:
+            tok[c] = f"{float(tok[c]):.{decimals}f}"
+        lines[k] = " ".join(tok)
+    f = tmp_path / f"r{decimals}.dump"
+    f.write_text("\n".join(lines) + "\n")
+    return f
+
+
+def test_coarse_positions_warn_naming_the_file(tmp_path, capsys):
+    f = _rounded_dump(tmp_path, 8)  # 1e-8 m, against overlaps of ~1e-7 m
+    with pytest.warns(loaders.LoaderWarning, match=r"r8\.dump: positions are printed to 1e-08 m, not small against "
+                                                   r"the mean overlap"):
+        loaders.read(f)
+    assert main(["info", str(f)]) == 0
+    assert "r8.dump: positions are printed to 1e-08 m" in capsys.readouterr().err
+
+
+def test_full_precision_files_do_not_warn(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", loaders.LoaderWarning)
+        p = loaders.read(DATA / "hm.dump")
+        loaders.read(DATA / "hm.data")
+        loaders.read(DATA / "lig.dump", box=DATA / "hm.data")
+        for suffix in (".txt", ".xyz", ".data", ".dump"):
+            loaders.write(tmp_path / f"p{suffix}", p)
+            loaders.read(tmp_path / f"p{suffix}")
+        loaders.read(_rounded_dump(tmp_path, 13))  # 1e-13 m: fine against ~1e-7 m
+
+
+def test_text_resolution():
+    from loaders._common import text_resolution
+    assert text_resolution(["0.00123457", "1.23457e-03", "-0.00000001", "0.5"]) == pytest.approx(1e-8)
+    assert text_resolution(["12", "1.5E+2", "3"]) == 1.0
