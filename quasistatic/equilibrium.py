@@ -42,7 +42,11 @@ class EquilibriumReport:
     """How far a packing is from equilibrium (non-rattler grains only).
 
     force_residual: max |ΣF| / ⟨F_N⟩; torque_residual: max |ΣΓ| / (⟨F_N⟩ ⟨d⟩);
-    stress (3, 3) Pa; pressure = tr σ / 3 (Pa); n_contacts; rattler_fraction.
+    stress (3, 3) Pa; pressure = tr σ / 3 (Pa); n_contacts; rattler_fraction;
+    unbalanced_force: YADE's ``unbalancedForce()``, mean over all grains of |ΣF| / mean over
+    contacts of |F_N n + F_T| (rattlers included, as YADE counts every dynamic body);
+    n_tensile: contacts whose normal force (from a file) is negative, min_normal_force (N).
+    The verdict on these numbers is :func:`quasistatic.verdict.verdict`.
     """
 
     force_residual: float
@@ -52,6 +56,9 @@ class EquilibriumReport:
     stress: tuple
     n_contacts: int
     rattler_fraction: float
+    unbalanced_force: float = float("nan")
+    n_tensile: int = 0
+    min_normal_force: float = float("nan")
 
     def is_equilibrium(self, tolerance: float = 1e-4) -> bool:
         return self.force_residual <= tolerance and self.torque_residual <= tolerance
@@ -88,8 +95,12 @@ def equilibrium_report(packing, contacts: Contacts | None = None) -> Equilibrium
         tres = float(np.linalg.norm(torque[active], axis=1).max() / (fmean * dmean))
     else:  # no force-carrying grain (a gas, or everything a rattler): not a solid in equilibrium
         fres = tres = float("inf")
+    fc = float(np.linalg.norm(contacts.force_vectors(), axis=1).mean()) if len(contacts) else 0.0
+    unbalanced = float(np.linalg.norm(force, axis=1).mean() / fc) if fc > 0 else float("inf")
+    fn = contacts.normal_force
     sigma = contact_stress(contacts, packing.box.volume)
     return EquilibriumReport(
         fres, tres, fmean, float(np.trace(sigma) / 3.0), tuple(map(tuple, sigma)), len(contacts),
-        float(ratt.mean()),
+        float(ratt.mean()), unbalanced_force=unbalanced, n_tensile=int((fn < 0).sum()),
+        min_normal_force=float(fn.min()) if len(fn) else float("nan"),
     )

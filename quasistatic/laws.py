@@ -141,6 +141,12 @@ def law_from_dict(d: dict) -> Law:
 
 def parse_law(text: str) -> Law:
     """Parse ``"hertz-mindlin:E=70e9,nu=0.3,mu=0.3"`` or ``"linear:kn=1e3,kt=0,mu=0"``."""
+    return parse_law_given(text)[0]
+
+
+def parse_law_given(text: str) -> tuple[Law, tuple[str, ...]]:
+    """:func:`parse_law`, and the names of the parameters ``text`` gives (the others take
+    the law's defaults: glass for hertz-mindlin)."""
     name, _, params = text.strip().partition(":")
     name = name.strip().lower()
     if name not in _LAWS:
@@ -158,10 +164,37 @@ def parse_law(text: str) -> Law:
         except ValueError:
             raise InputError(f"--law {text!r}: {key} = {value!r} is not a number") from None
     try:
-        return _LAWS[name](**kwargs)
+        return _LAWS[name](**kwargs), tuple(kwargs)
     except TypeError:
         allowed = "E, nu, mu" if _LAWS[name] is HertzMindlin else "kn, kt, mu"
         raise InputError(f"--law {text!r}: unknown parameter; {name} takes {allowed}") from None
+
+
+def law_record(law: Law, given=(), others: str | None = None) -> dict:
+    """The law used, for a result: ``{"name", "parameters": {key: {"value", "source"}}}``.
+
+    ``given``: the parameters given (source "given"); the others have the source ``others``
+    (default: "default of glass" for hertz-mindlin, whose defaults are glass, else "default";
+    "file" for a law stored in the file read)."""
+    if others is None:
+        others = "default of glass" if isinstance(law, HertzMindlin) else "default"
+    d = law.to_dict()
+    name = d.pop("name")
+    return {"name": name, "parameters": {k: {"value": v, "source": "given" if k in given else others}
+                                         for k, v in d.items()}}
+
+
+def describe_law(record: dict) -> str:
+    """One line for :func:`law_record`: ``hertz-mindlin E=1e+09 (given), nu=0.3, mu=0.3 (defaults of glass)``."""
+    groups: dict[str, list[str]] = {}
+    for k, p in record["parameters"].items():
+        groups.setdefault(p["source"], []).append(f"{k}={p['value']:g}")
+    parts = []
+    for source, items in groups.items():
+        if len(items) > 1 and source.startswith("default"):
+            source = "defaults" + source[len("default"):]
+        parts.append(f"{', '.join(items)} ({source})")
+    return f"{record['name']} {', '.join(parts)}"
 
 
 def reduced_radius(r1, r2):

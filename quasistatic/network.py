@@ -35,6 +35,7 @@ from .io import atomic_path
 from .laws import is_frictionless
 from .optional import require
 from .packing import Packing
+from .verdict import TENSILE_TOLERANCE
 
 nx = require("networkx")  # the only importer of networkx; a clear error naming the extra without it
 
@@ -345,7 +346,11 @@ def _force_statistics(bb: Contacts, n_act: int, force_bins) -> dict:
         return none
     f = bb.normal_force
     if np.any(f < 0):
-        raise InputError(f"contacts: negative normal force {f.min():.3g} N (repulsive forces are positive)")
+        # a writer's round-off (−1.8e-7 N among newtons) is no tension: zero here, and every
+        # command's equilibrium verdict reports it (quasistatic.verdict)
+        if f.min() < -TENSILE_TOLERANCE * float(np.abs(f).mean()):
+            raise InputError(f"contacts: negative normal force {f.min():.3g} N (repulsive forces are positive)")
+        f = np.maximum(f, 0.0)
     fmean = float(f.mean())
     if not fmean > 0:
         return {**none, "mean_normal_force": fmean}

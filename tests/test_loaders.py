@@ -344,7 +344,7 @@ def test_cli_convert_and_info(tmp_path, capsys):
     rc = main(["convert", str(DATA / "hm.dump"), "--forces", str(DATA / "hm.local"), "-o", str(out)])
     text = capsys.readouterr().out
     assert rc == 0
-    assert "max net force / <F_N>" in text and "equilibrium" in text and "yes" in text
+    assert "max net force / <F_N>" in text and "in equilibrium" in text
     p = load(out)
     ref = lammps_sample("hm")
     assert_same_geometry(ref, p, rtol=0)

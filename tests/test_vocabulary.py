@@ -351,6 +351,9 @@ def test_moduli_of_a_lammps_dump_with_its_forces_are_those_of_convert_then_modul
     for d in (direct, converted):
         d["solver"].pop("timings_s")
         d.pop("file")
+    # the same law, its source told: the defaults for the dump, the file for what convert wrote
+    laws = [{k: v["value"] for k, v in d.pop("law")["parameters"].items()} for d in (direct, converted)]
+    assert laws[0] == laws[1]
     assert direct == converted  # to the last bit
     assert direct["n_particles"] == 216 and direct["coordination_backbone"] > 4
 
@@ -372,7 +375,8 @@ def test_every_command_reading_a_packing_takes_the_reader_options_of_convert():
     def options(p):
         return {o for a in p._actions for o in a.option_strings if o not in getattr(a, "deprecated", ())}
 
-    reader = options(sub.choices["convert"]) - {"-h", "--help", "-o", "--output", "--json", "--equilibrium-tolerance"}
+    reader = options(sub.choices["convert"]) - {"-h", "--help", "--traceback", "-o", "--output", "--json",
+                                                "--equilibrium-tolerance"}
     assert {"--format", "--units", "--box", "--law", "--density", "--index", "--timestep", "--radius", "--forces",
             "--forces-format", "--columns", "--force-on"} == reader
     readers = [name for name, p in sub.choices.items() if any(a.dest == "file" for a in p._actions)]

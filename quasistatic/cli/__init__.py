@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMANDS:
         module = importlib.import_module(f".{name}", __name__)
         module.add_parser(sub)
+    for p in sub.choices.values():  # also after the command (default SUPPRESS: one given before it stays)
+        p.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     return parser
 
 

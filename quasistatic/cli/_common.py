@@ -9,7 +9,7 @@ import warnings
 from pathlib import Path
 
 from ..errors import InputError
-from ..laws import parse_law
+from ..laws import describe_law, law_record, parse_law_given
 from ..packing import Packing
 
 #: The release that removes the deprecated spellings of options.
@@ -108,7 +108,8 @@ def read_packing(args) -> Packing:
                 box = [float(v) for v in box]
             except ValueError:
                 raise InputError(f"--box {' '.join(box)}: expected 1, 3 or 9 numbers, or a file") from None
-    opts = {"units": args.units, "box": box, "law": args.law, "density": args.density, "frame": args.index,
+    law, given = args.law or (None, ())
+    opts = {"units": args.units, "box": box, "law": law, "density": args.density, "frame": args.index,
             "timestep": args.timestep, "radius": args.radius}
     fopts = {"columns": args.columns, "force_on": args.force_on}
     fopts = {k: v for k, v in fopts.items() if v is not None}
@@ -129,7 +130,22 @@ def read_packing(args) -> Packing:
             print(f"quasistatic {getattr(args, 'command', 'info')}: warning: {w.message}", file=sys.stderr)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    record = law_used(args, packing)
+    if given and len(given) < len(record["parameters"]):  # a partial --law: name the values it took
+        print(f"quasistatic {getattr(args, 'command', 'info')}: law: {describe_law(record)}", file=sys.stderr)
     return packing
+
+
+def law_used(args, packing: Packing) -> dict:
+    """The law of ``packing`` read by :func:`read_packing` with its parameters' sources
+    (:func:`quasistatic.laws.law_record`): given by --law, stored in a quasistatic file, or
+    the defaults (glass)."""
+    import loaders
+
+    law, given = args.law or (None, ())
+    stored = law is None and (args.format in ("quasistatic", "h5")
+                              or args.format is None and loaders.detect(args.file) == "quasistatic")
+    return law_record(packing.material.law, given, "file" if stored else None)
 
 
 def input_files(args) -> list:
@@ -158,10 +174,11 @@ def add_stiffness_options(parser) -> None:
 
 
 def law_argument(text: str):
-    """``--law`` TEXT as a law; argparse shows the library's own message on error (e.g.
-    "HertzMindlin.nu must lie in (-1, 0.5)"), not its generic "invalid value"."""
+    """``--law`` TEXT as (law, names of the parameters given); argparse shows the library's
+    own message on error (e.g. "HertzMindlin.nu must lie in (-1, 0.5)"), not its generic
+    "invalid value"."""
     try:
-        return parse_law(text)
+        return parse_law_given(text)
     except InputError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

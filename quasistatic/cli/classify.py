@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import add_packing_arguments, print_json, read_packing, table
+from ._common import add_packing_arguments, law_used, print_json, read_packing, table
 
 
 def add_parser(sub) -> None:
@@ -37,10 +37,14 @@ def run(args) -> int:
     result = elastic_tensor(packing)
     c = classify(result, table=ref, route=args.route, young=getattr(packing.material.law, "E", None),
                  poisson=getattr(packing.material.law, "nu", None))
+    law = law_used(args, packing)
     if args.json:
-        print_json(c.to_dict())
+        print_json({**c.to_dict(), "law": law})
         return 0
+    from ..laws import describe_law
+
     print(f"{args.file}: {packing!r}")
+    print(f"law: {describe_law(law)}")
     print(f"Phi = {c.packing_fraction:.4f}   P = {c.pressure:.4g} Pa   z* = {c.coordination_backbone:.3f}   "
           f"V_P = {result.wave_speed_p:.4g} m/s   V_S = {result.wave_speed_s:.4g} m/s")
     print(f"reference: {ref!r}; clusters at P = {c.reference_pressure:.3g} Pa")

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import add_packing_arguments, input_files, missing_forces_hint, print_json, read_packing
+from ..verdict import FAR
+from ._common import add_packing_arguments, input_files, law_used, missing_forces_hint, print_json, read_packing
 from .info import add_equilibrium_tolerance, format_summary, summary
 
 
@@ -32,7 +33,7 @@ def run(args) -> int:
 
     guard_output(args.output, inputs=input_files(args))
     packing = read_packing(args)
-    s = summary(packing, args.equilibrium_tolerance)
+    s = summary(packing, args.equilibrium_tolerance, law_used(args, packing))
     out = Path(args.output)
     if out.suffix.lower() in (".h5", ".hdf5"):
         save(out, packing, results={"equilibrium": {**s["equilibrium"], "in_equilibrium": s["in_equilibrium"],
@@ -45,6 +46,8 @@ def run(args) -> int:
         print(format_summary(args.file, s))
         print(f"wrote {out}")
         if not s["in_equilibrium"]:
-            print(f"warning: not in equilibrium (residual above {s['equilibrium_tolerance']:g}). "
-                  f"{missing_forces_hint(packing)}Moduli of this packing would be meaningless until it is relaxed.")
+            v = s["equilibrium_verdict"]
+            hint = missing_forces_hint(packing) if v["level"] == FAR else ""
+            print(f"warning: not in equilibrium (residual above {s['equilibrium_tolerance']:g}): {v['verdict']}. "
+                  f"{hint}".rstrip())
     return 0

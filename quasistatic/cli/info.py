@@ -14,12 +14,14 @@ import numpy as np
 from ..backbone import coordination_backbone, rattlers
 from ..contacts import coordination, find_contacts
 from ..equilibrium import equilibrium_report
-from ..laws import is_frictionless
+from ..laws import describe_law, is_frictionless, law_record
 from ..packing import Packing
-from ._common import add_option, add_packing_arguments, print_json, read_packing, table
+from ..verdict import EQUILIBRIUM_TOLERANCE, verdict, verdict_lines
+from ._common import add_option, add_packing_arguments, law_used, print_json, read_packing, table
 
-#: Residual (max net force and torque, relative) below which a packing is called in equilibrium.
-EQUILIBRIUM_TOLERANCE = 1e-4
+#: Text values longer than this are summarised in the table (the full value is in --json),
+#: so that the table fits a 100-column terminal.
+VALUE_WIDTH = 64
 
 
 def add_equilibrium_tolerance(p) -> None:
@@ -30,13 +32,15 @@ def add_equilibrium_tolerance(p) -> None:
                     f"(default {EQUILIBRIUM_TOLERANCE:g})")
 
 
-def summary(packing: Packing, tolerance: float = EQUILIBRIUM_TOLERANCE) -> dict:
-    """Everything ``info`` reports, as a JSON-ready dict (SI units)."""
+def summary(packing: Packing, tolerance: float = EQUILIBRIUM_TOLERANCE, law_used: dict | None = None) -> dict:
+    """Everything ``info`` reports, as a JSON-ready dict (SI units); ``law_used``: the law
+    with its parameters' sources (:func:`quasistatic.laws.law_record`, default: all defaults)."""
     law = packing.material.law
     contacts = find_contacts(packing, law)
     frictionless = is_frictionless(law)
     ratt = rattlers(contacts, packing.n, frictionless)
     rep = equilibrium_report(packing, contacts)
+    v = verdict(rep, tolerance)
     out = {
         "n_particles": packing.n,
         "box": packing.box.matrix.tolist(),
@@ -45,7 +49,7 @@ def summary(packing: Packing, tolerance: float = EQUILIBRIUM_TOLERANCE) -> dict:
         "packing_fraction": packing.packing_fraction,
         "mean_diameter": float(2 * packing.radii.mean()),
         "diameter_range": [float(2 * packing.radii.min()), float(2 * packing.radii.max())],
-        "law": law.to_dict(),
+        "law": law_record(law) if law_used is None else law_used,
         "density": packing.material.density,
         "forces_from": "file" if packing.contact_forces is not None else "law",
         "n_contacts": len(contacts),
@@ -53,8 +57,8 @@ def summary(packing: Packing, tolerance: float = EQUILIBRIUM_TOLERANCE) -> dict:
         "coordination_backbone": coordination_backbone(contacts, ratt),
         "rattler_fraction": float(ratt.mean()),
         "equilibrium": rep.to_dict(),
-        # a packing whose grains are all rattlers (a gas) has no residual but is no equilibrium
-        "in_equilibrium": bool(rep.is_equilibrium(tolerance) and rep.rattler_fraction < 1.0),
+        "equilibrium_verdict": v.to_dict(),
+        "in_equilibrium": v.in_equilibrium,
         "equilibrium_tolerance": tolerance,
         "metadata": packing.metadata,
     }
@@ -73,7 +77,6 @@ def format_summary(path, s: dict) -> str:
     lengths = " x ".join(f"{v:.6g}" for v in s["box_lengths"])
     h = np.array(s["box"])
     tilted = bool(np.any(np.abs(h - np.diag(np.diag(h))) > 0))
-    law = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in s["law"].items() if k != "name")
     src = s["metadata"].get("source")
     src = src if isinstance(src, dict) else {}
     rows = [
@@ -84,27 +87,35 @@ def format_summary(path, s: dict) -> str:
         ("cell volume (m3)", f"{s['volume']:.6g}"),
         ("packing fraction", f"{s['packing_fraction']:.6f}"),
         ("mean diameter (m)", f"{s['mean_diameter']:.6g}"),
-        ("law", f"{s['law']['name']} ({law})"),
+        ("law", describe_law(s["law"])),
         ("solid density (kg/m3)", f"{s['density']:.6g}"),
         ("contact forces from", s["forces_from"]),
         ("contacts", s["n_contacts"]),
         ("coordination", f"z = {s['coordination']:.4f}, z* = {s['coordination_backbone']:.4f} (without rattlers)"),
         ("rattler fraction", f"{s['rattler_fraction']:.4f}"),
-        ("max net force / <F_N>", f"{eq['force_residual']:.3e}"),
-        ("max net torque / (<F_N> d)", f"{eq['torque_residual']:.3e}"),
         ("pressure (Pa)", f"{eq['pressure']:.6g}"),
-        ("equilibrium", ("yes" if s["in_equilibrium"] else "NO") + f" (tolerance {s['equilibrium_tolerance']:g})"),
+        *verdict_lines(s["equilibrium_verdict"]),
     ]
     if s.get("normal_force_law_vs_file") is not None:
         rows.append(("max |F_N(law) - F_N(file)| / <F_N>", f"{s['normal_force_law_vs_file']:.3e}"))
     for k, v in s["metadata"].items():
         if k != "source" or not src:
-            rows.append((f"metadata.{k}", v))
+            rows.append((f"metadata.{k}", _short(v)))
     for k, v in src.items():
         if k in ("ids", "columns", "format"):
             continue
-        rows.append((f"source.{k}", v))
+        rows.append((f"source.{k}", _short(v)))
     return table(rows, ["quantity", "value"])
+
+
+def _short(value) -> str:
+    """``value`` as text of at most VALUE_WIDTH characters: a long one (the MD settings of a
+    packing that MD made) is cut, saying how long it was."""
+    text = str(value)
+    if len(text) <= VALUE_WIDTH:
+        return text
+    tail = f"... ({len(text)} chars, see --json)"
+    return text[:VALUE_WIDTH - len(tail)] + tail
 
 
 def add_parser(subparsers) -> None:
@@ -118,7 +129,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     packing = read_packing(args)
-    s = summary(packing, args.equilibrium_tolerance)
+    s = summary(packing, args.equilibrium_tolerance, law_used(args, packing))
     if args.json:
         print_json({"file": str(args.file), **s})
     else:

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 from ..errors import EquilibriumError, InputError
+from ..laws import describe_law
 from ..solver_defaults import AMG_ABOVE, ITERATIVE_TOLERANCE, JACOBI_ABOVE, METHODS
+from ..verdict import FAR_RESIDUAL as REFUSE_RESIDUAL  # far from equilibrium: moduli refused
+from ..verdict import verdict
 from ._common import (
     add_option,
     add_packing_arguments,
     add_stiffness_options,
+    law_used,
     missing_forces_hint,
     print_json,
     read_packing,
 )
-
-#: Residual (max net force / ⟨F_N⟩) above which moduli are refused unless --allow-unbalanced.
-REFUSE_RESIDUAL = 1e-2
 
 
 def add_parser(sub) -> None:
@@ -35,7 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--ordering", default="default", choices=("default", "amd", "metis", "nesdis", "natural", "best"),
                    help="fill-reducing ordering of the factorization (default: CHOLMOD's choice)")
     p.add_argument("--allow-unbalanced", action="store_true",
-                   help=f"compute even if the max net force exceeds {REFUSE_RESIDUAL:g} <F_N>")
+                   help=f"compute even far from equilibrium (max net force or torque residual above {REFUSE_RESIDUAL:g})")
     p.set_defaults(func=run)
 
 
@@ -47,10 +48,11 @@ def run(args) -> int:
     pk = read_packing(args)
     st = static_system(pk, prestress=args.prestress, sliding=args.sliding)  # contacts found once
     eq = equilibrium_report(st)
-    if eq.force_residual > REFUSE_RESIDUAL and not args.allow_unbalanced:
+    v = verdict(eq)
+    if v.far and not args.allow_unbalanced:
         raise EquilibriumError(
-            f"{args.file}: far from equilibrium ({eq}); the static method needs an equilibrated packing. "
-            f"{missing_forces_hint(pk)}Relax it first, or pass --allow-unbalanced to compute anyway"
+            f"{args.file}: {v.words} ({eq}); the static method needs an equilibrated packing. "
+            f"{missing_forces_hint(pk)}Or pass --allow-unbalanced to compute anyway"
         )
     if not 0.0 < args.cg_tolerance < 1.0:
         raise InputError(f"--cg-tolerance must lie in (0, 1), got {args.cg_tolerance:g}")
@@ -58,14 +60,17 @@ def run(args) -> int:
     if args.json:
         d = res.to_dict()
         d["equilibrium"] = eq.to_dict()
+        d["equilibrium_verdict"] = v.to_dict()
+        d["law"] = law_used(args, pk)
         d["file"] = str(args.file)
         print_json(d)
         return 0
-    print(format_result(res, eq, str(args.file)))
+    print(format_result(res, v, law_used(args, pk), str(args.file)))
     return 0
 
 
-def format_result(res, eq, name: str) -> str:
+def format_result(res, verdict, law: dict, name: str) -> str:
+    """The readable report: ``verdict`` a quasistatic.verdict.Verdict, ``law`` a law_record."""
     c = res.voigt / 1e6
     lines = [
         f"{name}: {res.n_particles} grains, {res.n_contacts} contacts ({res.n_sliding} at the Coulomb limit)",
@@ -74,7 +79,8 @@ def format_result(res, eq, name: str) -> str:
         f"      rattlers {100 * res.rattler_fraction:.2f} %",
         f"  stiffness from     {res.n_backbone_contacts} backbone contacts"
         f" ({res.n_contacts - res.n_backbone_contacts} touch a rattler: free grains, no stiffness)",
-        f"  equilibrium        {eq}",
+        f"  law                {describe_law(law)}",
+        *verdict.text().splitlines(),
         "",
         "  tangent elastic tensor C (MPa; order 11 22 33 23 13 12; engineering shear strains)",
     ]

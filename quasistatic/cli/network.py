@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import add_packing_arguments, input_files, print_json, read_packing, table
+from ._common import add_packing_arguments, input_files, law_used, print_json, read_packing, table
 
 
 def add_parser(sub) -> None:
@@ -24,9 +24,11 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from ..contacts import find_contacts
+    from ..equilibrium import equilibrium_report
     from ..io import guard_outputs
-    from ..laws import is_frictionless
+    from ..laws import describe_law, is_frictionless
     from ..network import contact_graph, network_summary, write_graphml
+    from ..verdict import verdict
 
     guard_outputs({"--graphml": (args.graphml, "graphml"), "--plot": args.plot, "--slice": args.slice},
                   inputs=input_files(args))
@@ -34,6 +36,7 @@ def run(args) -> int:
     contacts = find_contacts(packing)
     graph = contact_graph(packing, contacts, frictionless=is_frictionless(packing.material.law))
     summary = network_summary(packing, contacts, force_bins=args.force_bins, graph=graph)
+    v, law = verdict(equilibrium_report(packing, contacts)), law_used(args, packing)
     if args.graphml:
         write_graphml(graph, args.graphml)
     if args.plot or args.slice:
@@ -44,9 +47,11 @@ def run(args) -> int:
         if args.slice:
             plots.plot_slice(packing, args.slice, contacts, axis=args.slice_axis)
     if args.json:
-        print_json(summary.to_dict())
+        print_json({**summary.to_dict(), "equilibrium_verdict": v.to_dict(), "law": law})
     else:
         print(f"{args.file}: {packing!r}")
+        print(f"law: {describe_law(law)}")
+        print(v.text())
         print(table(summary.rows(), ["quantity", "value", "note"]))
         vals = summary.count_values
         print("\ncontacts per grain: " + "  ".join(

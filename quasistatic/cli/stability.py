@@ -8,6 +8,7 @@ from ._common import (
     add_packing_arguments,
     add_stiffness_options,
     input_files,
+    law_used,
     missing_forces_hint,
     print_json,
     read_packing,
@@ -42,28 +43,33 @@ def run(args) -> int:
 
     if args.modes < 0:
         raise InputError(f"--modes must be non-negative, got {args.modes}")
+    from ..equilibrium import equilibrium_report
     from ..io import guard_output
     from ..static import static_system
+    from ..verdict import verdict
 
     if args.save_modes:
         guard_output(args.save_modes, inputs=input_files(args), kind="npz", option="--save-modes")
     pk = read_packing(args)
-    res = stability(static_system(pk, prestress=args.prestress, sliding=args.sliding), n_modes=args.modes,
-                    method=args.method)
+    st = static_system(pk, prestress=args.prestress, sliding=args.sliding)
+    v = verdict(equilibrium_report(st))
+    res = stability(st, n_modes=args.modes, method=args.method)
     if args.save_modes:
         save_modes(res, pk, args.save_modes)
     if args.json:
         d = res.to_dict()
         d["file"] = str(args.file)
+        d["equilibrium_verdict"] = v.to_dict()
+        d["law"] = law_used(args, pk)
         if args.save_modes:
             d["modes_file"] = str(args.save_modes)
         print_json(d)
     else:
-        print(format_result(res, str(args.file)))
+        print(format_result(res, str(args.file), v, law_used(args, pk)))
         if args.save_modes:
             print(f"  modes written to {args.save_modes}")
-    if res.force_residual > 1e-2 and not args.json:
-        print(f"warning: max net force / <F_N> = {res.force_residual:.2e}: the packing is not in equilibrium; "
+    if v.far and not args.json:
+        print(f"warning: max net force / <F_N> = {res.force_residual:.2e}: {v.words}; "
               f"the verdict concerns its current contact forces. {missing_forces_hint(pk)}".rstrip(), file=sys.stderr)
     return 0
 
@@ -76,14 +82,18 @@ def _grains(g, limit: int = 8) -> str:
     return " ".join(str(x) for x in g[:limit]) + more
 
 
-def format_result(res, name: str) -> str:
-    """The readable report: verdict, reliability, zero modes, lowest eigenvalues, counting."""
+def format_result(res, name: str, verdict, law_record: dict) -> str:
+    """The readable report: verdict, reliability, zero modes, lowest eigenvalues, counting;
+    ``verdict`` the equilibrium's (quasistatic.verdict.Verdict), ``law_record`` the law used."""
+    from ..laws import describe_law
+
     z = res.zero_modes
     law = "frictionless" if res.frictionless else "frictional"
     sym = (f"symmetric part judged, asymmetry {res.asymmetry:.1e}" if not res.symmetric else "K symmetric")
     lines = [
         f"{name}: {res.n_particles} grains, {res.n_contacts} contacts ({law}), "
         f"{res.n_rattlers} rattlers, {res.n_unknowns} reduced unknowns",
+        f"  law                {describe_law(law_record)}",
         f"  verdict            {res.verdict.upper()}"
         f"  (prestress terms {'on' if res.prestress else 'off'}; "
         f"{sym})",
@@ -123,7 +133,7 @@ def format_result(res, name: str) -> str:
     if res.zero_force_contacts or res.near_contacts:
         lines.append(f"  weak contacts      {res.zero_force_contacts} contacts carrying almost no force, "
                      f"{res.near_contacts} nearly touching pairs")
-    lines.append(f"  equilibrium        max net force / <F_N> = {res.force_residual:.2e}")
+    lines += verdict.text().splitlines()
     for note in res.notes:
         lines.append(f"  note: {note}")
     return "\n".join(lines)

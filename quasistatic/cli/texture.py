@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import add_packing_arguments, input_files, print_json, read_packing, table
+from ._common import add_packing_arguments, input_files, law_used, print_json, read_packing, table
 
 
 def add_parser(sub) -> None:
@@ -25,22 +25,28 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..equilibrium import equilibrium_report
     from ..io import guard_output
+    from ..laws import describe_law
     from ..texture import texture
+    from ..verdict import verdict
 
     if args.plot:
         guard_output(args.plot, inputs=input_files(args), option="--plot")
     packing = read_packing(args)
     tex = texture(packing, axis=args.axis, bins=args.bins, which="all" if args.all_contacts else "backbone")
+    v, law = verdict(equilibrium_report(packing)), law_used(args, packing)
     if args.plot:
         from ..plots import plot_texture
 
         plot_texture(tex, args.plot)
     if args.json:
-        print_json(tex.to_dict())
+        print_json({**tex.to_dict(), "equilibrium_verdict": v.to_dict(), "law": law})
         return 0
     z = "z" if tex.which == "all" else "z*"
     print(f"{args.file}: {packing!r}")
+    print(f"law: {describe_law(law)}")
+    print(v.text())
     print(f"axis {tex.axis}, {tex.n_contacts} contacts ({tex.which}), histogram sums to {z} = {tex.coordination:.4f}")
     exp = tex.expected_histogram()
     rows = [(f"[{a:.2f}, {b:.2f}{']' if k == len(tex.histogram) - 1 else ')'}", f"{h:.4f}", f"{e:.4f}")
