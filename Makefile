@@ -2,6 +2,7 @@
 #   make demo   set up, then run the main job on a built-in default
 #   make test   set up, then run the test suite
 # Both are idempotent: the set-up is skipped when nothing changed.
+# make docs regenerates the reference pages and the outputs quoted in README and the guides.
 
 PY      ?= python3
 VENV    := .venv
@@ -10,7 +11,7 @@ STAMP   := $(VENV)/.installed
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PKGS := libsuitesparse-dev libopenblas0-pthread
 
-.PHONY: setup demo test validate clean system-packages
+.PHONY: setup demo test validate docs clean system-packages
 
 setup: $(STAMP)
 
@@ -37,6 +38,10 @@ test: setup
 
 validate: setup
 	$(BIN)/python -m pytest -q -m slow
+
+docs: setup
+	$(BIN)/python docs/build_reference.py
+	$(BIN)/python docs/regenerate_outputs.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
