@@ -160,7 +160,7 @@ def run_page(name: str, session: Session) -> tuple[list[str], list[tuple[Block, 
     (made file, image path) of each figure marker."""
     path, runs = PAGES[name]
     lines = (ROOT / path).read_text(encoding="utf-8").splitlines()
-    generated, figures, last = [], [], ""
+    generated, figures, last = [], [], None
     for block in blocks(lines):
         where = f"{path}:{block.first}"
         if runs and block.lang in SHELL:
@@ -169,8 +169,10 @@ def run_page(name: str, session: Session) -> tuple[list[str], list[tuple[Block, 
             last = "\n".join(outs)
         elif runs and block.lang == "python":
             last = session.python(block.text, where)
-        elif block.output is not None:
+        elif block.output is not None and block.lang == "text":
             m = block.output
+            if not m["cmd"] and last is None:
+                raise DocRunError(f"{where}: output marker {m['name']!r} names no command and follows no code block")
             text = session.lookup(m["cmd"], where) if m["cmd"] else last
             generated.append((block, select(text, m["start"], m["stop"])))
     for k, line in enumerate(lines):
