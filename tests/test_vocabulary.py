@@ -393,3 +393,22 @@ def test_reader_options_reach_the_analysis(lattice_file, capsys):
     assert soft["bulk_modulus"] < base["bulk_modulus"]
     net = _json(["network", str(lattice_file), "--law", FRICTIONLESS, "--json"], capsys)
     assert net["frictionless"] is True and net["n_particles"] == 32
+
+
+def test_a_packing_of_ours_out_of_balance_is_not_told_to_give_forces(tmp_path, capsys):
+    """A toolkit file (here a shaken lattice) has no force file to give: the hint is for other codes' files."""
+    import numpy as np
+
+    from quasistatic import io
+    from quasistatic.lattices import lattice
+
+    p = lattice("fcc", 2, 1e-3, 1e-4)
+    rng = np.random.default_rng(0)
+    shaken = p.__class__(p.positions + 2e-6 * rng.standard_normal(p.positions.shape), p.radii, p.box, p.material,
+                         metadata=dict(p.metadata))
+    f = tmp_path / "shaken.h5"
+    io.save(f, shaken)
+    capsys.readouterr()
+    assert main(["moduli", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "far from equilibrium" in err and "--forces" not in err and "--allow-unbalanced" in err

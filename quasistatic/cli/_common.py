@@ -163,6 +163,9 @@ def missing_forces_hint(packing: Packing) -> str:
 
     if packing.contact_forces is not None or is_frictionless(packing.material.law):
         return ""
+    source = packing.metadata.get("source")
+    if not isinstance(source, dict) or source.get("format") in (None, "quasistatic"):
+        return ""  # not read from another code's files: there is no force file to give
     return ("Its tangential contact forces were not given (without them they are taken as zero, and a frictional "
             "packing is out of balance): give its contact-force file with --forces. ")
 
