@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import progress as _progress
 from .contacts import Contacts, find_contacts
 from .equilibrium import grain_forces
 from .errors import InputError, StiffnessError
@@ -345,6 +346,7 @@ def stability(
     n_modes: int = 6,
     method: str = "auto",
     zero_tol: float = ZERO_TOL,
+    progress: bool = False,
 ) -> StabilityResult:
     """Stability of the equilibrium of ``packing`` (see module docstring and docs/stability.md).
 
@@ -361,10 +363,31 @@ def stability(
         "both", "inertia" (counts only; eigenvalues still computed for the report when
         n_modes > 0) or "eigsh".
     zero_tol : eigenvalues within ±zero_tol·λ_max are zero.
+    progress : show its stages (stiffness matrix, largest eigenvalue, inertia, eigenpairs,
+        modes) as a bar on stderr, on a terminal (quasistatic.progress).
 
     Raises InputError on duplicate grains or unphysical overlaps (from find_contacts), and
     SingularStiffnessError when no grain carries force.
     """
+    with _progress.bar(len(STAGES), STAGES[0], unit="stage", quiet=not progress) as bar:
+        result = _stability(packing, law=law, contacts=contacts, prestress=prestress, sliding=sliding,
+                            n_modes=n_modes, method=method, zero_tol=zero_tol, bar=bar)
+        bar.set(len(STAGES))
+    return result
+
+
+#: the stages of :func:`stability`, as its progress bar names them
+STAGES = ("stability: stiffness matrix", "stability: largest eigenvalue", "stability: inertia (LDLᵀ)",
+          "stability: lowest eigenpairs", "stability: zero modes")
+
+
+def _stage(bar, k: int) -> None:
+    """Stage k of :data:`STAGES` begins (the ones before it are done)."""
+    bar.set(k)
+    bar.describe(STAGES[k])
+
+
+def _stability(packing, *, law, contacts, prestress, sliding, n_modes, method, zero_tol, bar) -> StabilityResult:
     if method not in ("auto", "both", "inertia", "eigsh"):
         raise InputError(f"method must be 'auto', 'both', 'inertia' or 'eigsh', got {method!r}")
     if not (isinstance(n_modes, (int, np.integer)) and n_modes >= 0):
@@ -390,11 +413,13 @@ def stability(
     active = ~red.rattlers
     n_active = int(active.sum())
     umetric = translation_metric(q, packing.radii, p, active)
+    _stage(bar, 1)
     lam_max = _largest(ks) if nred else 0.0
     k_typ = float(np.mean(ks.diagonal())) if nred else 0.0
     tau = zero_tol * lam_max
 
     # 1. inertia by spectrum slicing: n(λ < −τ) and n(λ < τ)
+    _stage(bar, 2)
     use_inertia = method in ("both", "inertia") or (method == "auto" and nred <= INERTIA_MAX)
     inertia = None
     factors = {}
@@ -415,6 +440,7 @@ def stability(
             negative_certified = 1
 
     # 2. lowest eigenpairs by shift-invert, with a shift below the whole spectrum
+    _stage(bar, 3)
     eig_wanted = method != "inertia" or n_modes > 0
     w = np.zeros(0)
     v = np.zeros((nred, 0))
@@ -456,6 +482,7 @@ def stability(
         w, v = w[:k_eig], v[:, :k_eig]
 
     # 3. classify: negative, zero (rolling / floppy), positive
+    _stage(bar, 4)
     radii = packing.radii
     neg = w < -tau
     zero = np.abs(w) <= tau

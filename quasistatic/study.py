@@ -22,12 +22,12 @@ from __future__ import annotations
 import json
 import math
 import platform
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import progress
 from .errors import InputError, QuasistaticError, StiffnessError
 from .io import atomic_path, load, load_series, save
 
@@ -49,8 +49,7 @@ SPEEDS = ("wave_speed_p", "wave_speed_s")
 
 
 def _say(msg: str, quiet: bool) -> None:
-    if not quiet:
-        print(msg, file=sys.stderr, flush=True)
+    progress.note(msg, quiet=quiet)
 
 
 # ============================================================================== running
@@ -73,48 +72,61 @@ def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = Fal
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise InputError("seeds: give at least one seed")
-    from .md import compress_isotropic, prepare_state  # imports numba: only here
+    from .md import Progress  # imports numba: only here
 
     out = Path(out)
     ckdir = out / ".checkpoints"
     ckdir.mkdir(parents=True, exist_ok=True)
     jobs = [(s, k) for s in states for k in seeds]
     files = []
-    for j, (state, seed) in enumerate(jobs, 1):
-        stem = f"{state}_seed{seed}"
-        path = out / f"{stem}.h5"
-        tag = f"study [{j}/{len(jobs)}] {stem}"
-        if path.exists():
-            load_series(path)  # a present file must be readable
-            _say(f"{tag}: {path} exists, skipped", quiet)
-            files.append(path)
-            continue
-        first = ckdir / f"{stem}_prepared.h5"
-        if first.exists():
-            packing = load(first)
-            _say(f"{tag}: prepared packing loaded from {first}", quiet)
-        else:
-            shared = _shared_assembly(out, state, seed, states)
-            since = f", from the frictionless assembly in {shared}" if shared is not None and shared.exists() else ""
-            _say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa{since} ...", quiet)
-            packing = prepare_state(state, n=n, pressure=pressures[0], seed=seed, progress=md_progress,
-                                    checkpoint=ckdir / f"{stem}_prepare.ckpt", assembly=shared,
-                                    **prepare_options)
-            save(first, packing)
-            _drop_assembly(out, state, seed, states)
-        series = [packing]
-        if len(pressures) > 1:
-            _say(f"{tag}: compressing through {', '.join(f'{p:g}' for p in pressures[1:])} Pa ...", quiet)
-            series += compress_isotropic(packing, pressures[1:], progress=md_progress,
-                                         checkpoint=ckdir / f"{stem}_compress.ckpt")
-        save(path, series[0], series=series, labels=[f"{p:g}" for p in pressures])
-        for p in ckdir.glob(f"{stem}_*"):
-            p.unlink()
-        _say(f"{tag}: wrote {path}", quiet)
-        files.append(path)
+    md_progress = Progress(md_progress, lines=True)  # the MD status lines, on a terminal too
+    progress.compile_notice(quiet=quiet)
+    with progress.bar(len(jobs), "study", unit="packing", quiet=quiet) as bar:
+        for j, (state, seed) in enumerate(jobs, 1):
+            bar.describe(f"study {state}_seed{seed}")
+            files.append(_study_job(out, ckdir, j, jobs, states, n, pressures, quiet, md_progress, prepare_options))
+            bar.update()
     if ckdir.exists() and not any(ckdir.iterdir()):
         ckdir.rmdir()
     return files
+
+
+def _study_job(out: Path, ckdir: Path, j: int, jobs: list, states: list, n: int, pressures: list, quiet: bool,
+               md_progress, prepare_options: dict) -> Path:
+    """Job j (from 1) of :func:`run_study`: the file of its (state, seed), made or found."""
+    from .md import compress_isotropic, prepare_state
+
+    state, seed = jobs[j - 1]
+    stem = f"{state}_seed{seed}"
+    path = out / f"{stem}.h5"
+    tag = f"study [{j}/{len(jobs)}] {stem}"
+    if path.exists():
+        load_series(path)  # a present file must be readable
+        _say(f"{tag}: {path} exists, skipped", quiet)
+        return path
+    first = ckdir / f"{stem}_prepared.h5"
+    if first.exists():
+        packing = load(first)
+        _say(f"{tag}: prepared packing loaded from {first}", quiet)
+    else:
+        shared = _shared_assembly(out, state, seed, states)
+        since = f", from the frictionless assembly in {shared}" if shared is not None and shared.exists() else ""
+        _say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa{since} ...", quiet)
+        packing = prepare_state(state, n=n, pressure=pressures[0], seed=seed, progress=md_progress,
+                                checkpoint=ckdir / f"{stem}_prepare.ckpt", assembly=shared,
+                                **prepare_options)
+        save(first, packing)
+        _drop_assembly(out, state, seed, states)
+    series = [packing]
+    if len(pressures) > 1:
+        _say(f"{tag}: compressing through {', '.join(f'{p:g}' for p in pressures[1:])} Pa ...", quiet)
+        series += compress_isotropic(packing, pressures[1:], progress=md_progress,
+                                     checkpoint=ckdir / f"{stem}_compress.ckpt")
+    save(path, series[0], series=series, labels=[f"{p:g}" for p in pressures])
+    for p in ckdir.glob(f"{stem}_*"):
+        p.unlink()
+    _say(f"{tag}: wrote {path}", quiet)
+    return path
 
 
 # A and C of one seed start from the same frictionless assembly (docs/md.md): the study
@@ -225,13 +237,6 @@ def _read(path: Path):
 
 def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GRAINS) -> list[Sample]:
     """Numbers of every ``*.h5`` file of ``folder`` (module docstring), sorted by state and seed."""
-    from .classify import classify
-    from .elasticity import elastic_tensor
-    from .equilibrium import equilibrium_report
-    from .stability import stability
-    from .static import static_system
-    from .texture import texture
-
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder")
@@ -239,55 +244,70 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
     if not paths:
         raise InputError(f"{folder}: no *.h5 files to report on")
     samples = []
-    for path in paths:
-        packs, labels, version = _read(path)
-        meta = dict(packs[0].metadata)
-        s = Sample(path, str(meta.get("state", path.stem)), meta.get("seed"), packs[0].n, metadata=meta,
-                   library_version=version)
-        _say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains", quiet)
-        results, systems = [], []
-        for k, (pk, label) in enumerate(zip(packs, labels)):
-            st = static_system(pk)  # contacts, rattlers and K once per packing, for every question below
-            systems.append(st)
-            tex = texture(st)
-            eq = equilibrium_report(st)
-            try:
-                res = elastic_tensor(st)
-                row = {q: getattr(res, q) for q in ("pressure", "packing_fraction", "coordination_backbone",
-                                                    "rattler_fraction", *MODULI)} | {"moduli_note": ""}
-            except StiffnessError as exc:
-                # an unstable or floppy equilibrium has no tangent moduli: say so, go on
-                res = None
-                row = {"pressure": eq.pressure, "packing_fraction": pk.packing_fraction,
-                       "coordination_backbone": st.coordination_backbone, "rattler_fraction": eq.rattler_fraction,
-                       **dict.fromkeys(MODULI, math.nan),
-                       "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
-                _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
-            target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", row["pressure"]))
-            s.rows.append({"index": k, "pressure_target": target, **row, "n2": tex.n2, "n4": tex.n4,
-                           "force_residual": eq.force_residual})
-            results.append(res)
-        low = int(np.argmin([r["pressure_target"] for r in s.rows]))
-        if s.n_particles > stability_max:
-            s.stability = f"skipped ({s.n_particles} grains > {stability_max}: the eigenvalue analysis is too costly)"
-        else:
-            st = stability(systems[low])
-            s.stability = f"{st.verdict} (at {s.rows[low]['pressure_target']:g} Pa; lowest eigenvalue/stiffness {st.margin:.3g})"
-        usable = [k for k, r in enumerate(results) if r is not None]
-        if not usable:
-            s.classification_note = "not classified: no packing of the file has moduli"
-        else:
-            near = min(usable, key=lambda k: abs(math.log(s.rows[k]["pressure_target"] / CLASSIFY_PRESSURE)))
-            c = classify(results[near])
-            s.classification = {"label": c.label, "confidence": c.confidence, "p_value": c.p_value,
-                                "route": c.route, "pressure": s.rows[near]["pressure_target"],
-                                "flags": list(c.flags)}
-            if abs(math.log(s.rows[near]["pressure_target"] / CLASSIFY_PRESSURE)) > 1e-6:
-                s.classification_note = (f"no packing with moduli at {CLASSIFY_PRESSURE:g} Pa; classified at the "
-                                         "nearest pressure")
-        samples.append(s)
+    with progress.bar(len(paths), "report", unit="file", quiet=quiet) as bar:
+        for path in paths:
+            bar.describe(f"report {path.name}")
+            samples.append(_analysed(path, quiet, stability_max))
+            bar.update()
     samples.sort(key=lambda s: (s.state, str(s.seed), s.path.name))
     return samples
+
+
+def _analysed(path: Path, quiet: bool, stability_max: int) -> Sample:
+    """The :class:`Sample` of one file of :func:`analyse`."""
+    from .classify import classify
+    from .elasticity import elastic_tensor
+    from .equilibrium import equilibrium_report
+    from .stability import stability
+    from .static import static_system
+    from .texture import texture
+
+    packs, labels, version = _read(path)
+    meta = dict(packs[0].metadata)
+    s = Sample(path, str(meta.get("state", path.stem)), meta.get("seed"), packs[0].n, metadata=meta,
+               library_version=version)
+    _say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains", quiet)
+    results, systems = [], []
+    for k, (pk, label) in enumerate(zip(packs, labels)):
+        st = static_system(pk)  # contacts, rattlers and K once per packing, for every question below
+        systems.append(st)
+        tex = texture(st)
+        eq = equilibrium_report(st)
+        try:
+            res = elastic_tensor(st)
+            row = {q: getattr(res, q) for q in ("pressure", "packing_fraction", "coordination_backbone",
+                                                "rattler_fraction", *MODULI)} | {"moduli_note": ""}
+        except StiffnessError as exc:
+            # an unstable or floppy equilibrium has no tangent moduli: say so, go on
+            res = None
+            row = {"pressure": eq.pressure, "packing_fraction": pk.packing_fraction,
+                   "coordination_backbone": st.coordination_backbone, "rattler_fraction": eq.rattler_fraction,
+                   **dict.fromkeys(MODULI, math.nan),
+                   "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
+            _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
+        target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", row["pressure"]))
+        s.rows.append({"index": k, "pressure_target": target, **row, "n2": tex.n2, "n4": tex.n4,
+                       "force_residual": eq.force_residual})
+        results.append(res)
+    low = int(np.argmin([r["pressure_target"] for r in s.rows]))
+    if s.n_particles > stability_max:
+        s.stability = f"skipped ({s.n_particles} grains > {stability_max}: the eigenvalue analysis is too costly)"
+    else:
+        st = stability(systems[low])
+        s.stability = f"{st.verdict} (at {s.rows[low]['pressure_target']:g} Pa; lowest eigenvalue/stiffness {st.margin:.3g})"
+    usable = [k for k, r in enumerate(results) if r is not None]
+    if not usable:
+        s.classification_note = "not classified: no packing of the file has moduli"
+    else:
+        near = min(usable, key=lambda k: abs(math.log(s.rows[k]["pressure_target"] / CLASSIFY_PRESSURE)))
+        c = classify(results[near])
+        s.classification = {"label": c.label, "confidence": c.confidence, "p_value": c.p_value,
+                            "route": c.route, "pressure": s.rows[near]["pressure_target"],
+                            "flags": list(c.flags)}
+        if abs(math.log(s.rows[near]["pressure_target"] / CLASSIFY_PRESSURE)) > 1e-6:
+            s.classification_note = (f"no packing with moduli at {CLASSIFY_PRESSURE:g} Pa; classified at the "
+                                     "nearest pressure")
+    return s
 
 
 def _first_sentence(exc: Exception) -> str:

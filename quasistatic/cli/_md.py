@@ -40,13 +40,23 @@ def md_settings(**options):
 
 
 def add_run_arguments(parser) -> None:
-    """--checkpoint, --checkpoint-interval, --quiet, -o/--output: how every MD command runs."""
+    """--checkpoint, --checkpoint-interval, --quiet, --md-progress, -o/--output: how every MD command runs."""
     from ._common import add_output_option
 
     parser.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
     parser.add_argument("--checkpoint-interval", type=seconds, default=60.0, help="seconds between checkpoints")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
+    parser.add_argument("--md-progress", action="store_true",
+                        help="the periodic MD status lines on a terminal too (else its progress bar only)")
     add_output_option(parser, required=True, help="output HDF5 file")
+
+
+def md_progress(args):
+    """The progress display of an MD command: nothing with --quiet; the bar on a terminal
+    and the periodic status lines otherwise, or with --md-progress both (md.Progress)."""
+    from ..md.protocol import Progress
+
+    return Progress(not args.quiet, lines=True if getattr(args, "md_progress", False) else None)
 
 
 def add_inertia_number(parser, help: str, default=None, former=("--inertia",)) -> None:

@@ -11,6 +11,7 @@ from ._md import (
     add_run_arguments,
     checkpoint_path,
     locked_outputs,
+    md_progress,
     md_settings,
     read_start,
     unconverged_path,
@@ -43,7 +44,7 @@ def run(args) -> int:
     out = Path(args.output)
     ckpt = checkpoint_path(args, announce=False)
     try:
-        states, run_ = compress_isotropic(pack, pressures, settings=settings, progress=not args.quiet,
+        states, run_ = compress_isotropic(pack, pressures, settings=settings, progress=md_progress(args),
                                           checkpoint=ckpt, checkpoint_interval=args.checkpoint_interval,
                                           return_run=True)
     except ConvergenceError as err:

@@ -5,7 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from ._md import add_inertia_number, add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, md_settings
+from ._md import (
+    add_inertia_number,
+    add_run_arguments,
+    best_state_saved,
+    checkpoint_path,
+    locked_outputs,
+    md_progress,
+    md_settings,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -51,7 +59,7 @@ def run(args) -> int:
     with best_state_saved(out):
         pack, run_ = prepare_state(
             args.state, n=args.n, pressure=args.pressure, seed=args.seed, mu=args.mu,
-            settings=settings, progress=not args.quiet, checkpoint=ckpt,
+            settings=settings, progress=md_progress(args), checkpoint=ckpt,
             checkpoint_interval=args.checkpoint_interval, return_run=True,
         )
     io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})

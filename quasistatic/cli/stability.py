@@ -33,6 +33,7 @@ def add_parser(sub) -> None:
                    help="inertia (LDLᵀ), shift-invert eigenvalues, or both (auto: both up to 60000 unknowns)")
     p.add_argument("--save-modes", metavar="OUT.npz", default=None,
                    help="write the reported modes (displacements, rotations, eigenvalues, geometry) to OUT.npz")
+    p.add_argument("--quiet", action="store_true", help="no progress display (its stages, on a terminal)")
     p.set_defaults(func=run)
 
 
@@ -49,7 +50,7 @@ def run(args) -> int:
         guard_output(args.save_modes, inputs=input_files(args), kind="npz", option="--save-modes")
     pk = read_packing(args)
     res = stability(static_system(pk, prestress=args.prestress, sliding=args.sliding), n_modes=args.modes,
-                    method=args.method)
+                    method=args.method, progress=not args.quiet)
     if args.save_modes:
         save_modes(res, pk, args.save_modes)
     if args.json:

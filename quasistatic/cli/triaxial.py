@@ -8,7 +8,15 @@ from pathlib import Path
 
 from ..errors import InputError
 from ._common import add_packing_arguments, input_files, positive_list
-from ._md import add_inertia_number, add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, read_start
+from ._md import (
+    add_inertia_number,
+    add_run_arguments,
+    best_state_saved,
+    checkpoint_path,
+    locked_outputs,
+    md_progress,
+    read_start,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -80,7 +88,7 @@ def run(args) -> int:
     with best_state_saved(out):
         res = triaxial_compression(pack, args.pressure, to=args.to, strain_rate=args.strain_rate,
                                    inertia_number=args.inertia_number, save_at=save_at, zeta=args.zeta,
-                                   hold=args.hold, progress=not args.quiet, checkpoint=ckpt,
+                                   hold=args.hold, progress=md_progress(args), checkpoint=ckpt,
                                    checkpoint_interval=args.checkpoint_interval)
     md_cpu = time.process_time() - t0
     results = {"triaxial": {**res.info, "summary": res.summary, "strains": res.strains}}

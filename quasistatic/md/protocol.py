@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import progress
 from ..box import Box
 from ..contacts import MAX_RELATIVE_OVERLAP
 from ..errors import ConvergenceError, InputError, LawValidityError
@@ -155,26 +156,50 @@ def check_setting(name: str, value, label: str | None = None, bounds=None) -> No
 
 
 class Progress:
-    """One status line on stderr every ``interval`` seconds (P/P*, Φ, z, unbalanced force)."""
+    """What an MD run shows on stderr: the bar of its protocol (compress over its pressures,
+    triaxial to its final strain; quasistatic.progress, on a terminal only), its notes
+    (protocol changes, also in logs), and one status line every ``interval`` seconds
+    (P/P*, Φ, z, unbalanced force).  ``lines``: those status lines, by default only when
+    no bar is drawn (a log keeps them, a terminal shows the bar instead); True: always."""
 
-    def __init__(self, enabled: bool = True, interval: float = 2.0, stream=None):
+    def __init__(self, enabled: bool = True, interval: float = 2.0, stream=None, lines: bool | None = None):
         self.enabled = bool(enabled)
         self.interval = interval
         self.stream = sys.stderr if stream is None else stream
+        self.lines = lines
         self._last = -math.inf
         self._t0 = _time.monotonic()
+        self.current = None  # the bar being drawn (progress.Bar), or None
+        if self.enabled:
+            progress.compile_notice(stream=self.stream)
+
+    def bar(self, total: float, desc: str, unit: str) -> progress.Bar:
+        """The run's bar (one at a time): its status lines are written above it."""
+        self.current = progress.bar(total, desc, unit=unit, stream=self.stream, quiet=not self.enabled)
+        return self.current
+
+    def note(self, message: str) -> None:
+        """One line about the run (a protocol change), unless disabled."""
+        if self.current is not None and self.current.enabled:
+            self.current.write(message)
+        else:
+            progress.note(message, stream=self.stream, quiet=not self.enabled)
 
     def __call__(self, phase: str, eng: Engine, c: Check, target: float, force: bool = False) -> None:
         now = _time.monotonic()
-        if not self.enabled or (not force and now - self._last < self.interval):
+        drawing = self.current is not None and self.current.enabled
+        shown = self.enabled and (not drawing if self.lines is None else self.lines)
+        if not shown or (not force and now - self._last < self.interval):
             return
         self._last = now
-        self.stream.write(
-            f"[{now - self._t0:7.1f}s] {phase:<14s} step {eng.step:>9d}  P/P*={c.pressure / target:9.6f}  "
-            f"Phi={c.phi:.5f}  z={c.z:5.3f}  z*={c.zstar:5.3f}  |F|res={c.force_residual:8.2e}  "
-            f"|T|res={c.torque_residual:8.2e}  Ek/Eel={c.kinetic:8.1e}\n"
-        )
-        self.stream.flush()
+        line = (f"[{now - self._t0:7.1f}s] {phase:<14s} step {eng.step:>9d}  P/P*={c.pressure / target:9.6f}  "
+                f"Phi={c.phi:.5f}  z={c.z:5.3f}  z*={c.zstar:5.3f}  |F|res={c.force_residual:8.2e}  "
+                f"|T|res={c.torque_residual:8.2e}  Ek/Eel={c.kinetic:8.1e}")
+        if self.current is not None and self.current.enabled:
+            self.current.write(line)
+        else:
+            self.stream.write(line + "\n")
+            self.stream.flush()
 
 
 _LOG_FIELDS = ("phase", "step", "time", "p_ratio", "packing_fraction", "coordination", "coordination_backbone",
@@ -662,26 +687,35 @@ def compress_isotropic(packing: Packing, pressures, *, settings: Settings | None
     if run.engine is None:
         run.engine = Engine.from_packing(packing, skin=s.skin * 2.0 * float(packing.radii.mean()))
     out = []
-    for k, p in enumerate(pressures):
-        key = f"packing_{k}"
-        compact(run, f"compress {p:.3g}", p, law)
-        try:
-            c = equilibrate(run, f"equil {p:.3g}", p, law)
-        except ConvergenceError as err:
-            err.done = out
-            raise
-        if key in run.results:  # finished before the checkpoint this run resumed from
-            out.append(run.results[key])
-            continue
-        meta_p = dict(packing.metadata)
-        # CPU of the path so far (over processes); the preparation's stays under prepare_*
-        meta_p = {**{k: v for k, v in meta_p.items() if not k.startswith("cpu_seconds")},
-                  **{f"prepare_{k}": v for k, v in meta_p.items() if k.startswith("cpu_seconds")}}
-        meta_p.update({"made_by": "quasistatic.md.compress_isotropic", "pressure_target": p, "path": pressures,
-                       "cpu_seconds": run.cpu_seconds})
-        pk = _final_packing(run, packing.material, c, p, meta_p)
-        run.results[key] = pk
-        out.append(pk)
+    with run.progress.bar(len(pressures), "compress", "pressure") as bar:
+        for k, p in enumerate(pressures):
+            bar.describe(f"compress to {p:.3g} Pa")
+            out.append(_compressed(run, packing, pressures, k, law, out))
+            bar.update()
     if return_run:
         return out, run
     return out
+
+
+def _compressed(run: Run, packing: Packing, pressures: list, k: int, law: Law, done: list) -> Packing:
+    """Stage k of :func:`compress_isotropic`: the packing equilibrated at ``pressures[k]``
+    (``done``: the stages before, attached to a ConvergenceError)."""
+    p = pressures[k]
+    key = f"packing_{k}"
+    compact(run, f"compress {p:.3g}", p, law)
+    try:
+        c = equilibrate(run, f"equil {p:.3g}", p, law)
+    except ConvergenceError as err:
+        err.done = done
+        raise
+    if key in run.results:  # finished before the checkpoint this run resumed from
+        return run.results[key]
+    meta_p = dict(packing.metadata)
+    # CPU of the path so far (over processes); the preparation's stays under prepare_*
+    meta_p = {**{n: v for n, v in meta_p.items() if not n.startswith("cpu_seconds")},
+              **{f"prepare_{n}": v for n, v in meta_p.items() if n.startswith("cpu_seconds")}}
+    meta_p.update({"made_by": "quasistatic.md.compress_isotropic", "pressure_target": p, "path": pressures,
+                   "cpu_seconds": run.cpu_seconds})
+    pk = _final_packing(run, packing.material, c, p, meta_p)
+    run.results[key] = pk
+    return pk

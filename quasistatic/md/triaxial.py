@@ -155,6 +155,9 @@ def _loop(run: Run, name: str, pressure: float, stop, advance, max_steps: int, d
         for k in FIELDS:
             run.log[k].append(r[k])
         label = f"{name} ea={r['eps_a']:.5f} q/P={r['q_p']:+.4f} ev={r['eps_v']:+.5f}"
+        if run.progress.current is not None:
+            run.progress.current.describe(name)
+            run.progress.current.set(r["eps_a"])
         run.progress(label, eng, c, pressure)
         if stop(c, done):
             run.progress(label, eng, c, pressure, force=True)
@@ -369,74 +372,76 @@ def triaxial_compression(packing: Packing, pressure: float, *, to: float, strain
     creep_kw = {"zeta": s.zeta, "tau": 0.0, "rate_cap": s.inertia / ti, "ti": ti, "floor": sound_floor,
                 "integral": 1.0 / (integral_time * ti)}
 
-    # --- preparation: compaction to P if far from it, then per-axis consolidation at P
-    if "start_pressure" not in run.results:
-        run.results["start_pressure"] = float(np.trace(run.engine.check(fr).stress) / 3.0)
-    if abs(run.results["start_pressure"] / pressure - 1.0) > 0.02:
-        cpu0 = _cpu(run)
-        compact(run, "compact", pressure, law)
-        _pad_compaction_rows(run, cpu0)
+    with run.progress.bar(to, "triaxial", "eps_a"):  # the bar follows the axial strain (_loop)
+        # --- preparation: compaction to P if far from it, then per-axis consolidation at P
+        if "start_pressure" not in run.results:
+            run.results["start_pressure"] = float(np.trace(run.engine.check(fr).stress) / 3.0)
+        if abs(run.results["start_pressure"] / pressure - 1.0) > 0.02:
+            cpu0 = _cpu(run)
+            compact(run, "compact", pressure, law)
+            _pad_compaction_rows(run, cpu0)
 
-    def prep_row(c):
-        return _row(run.engine, c, PREPARE, pressure, None, None, fr)
+        def prep_row(c):
+            return _row(run.engine, c, PREPARE, pressure, None, None, fr)
 
-    c, ok = _relax(run, "consolidate", pressure, iso, (0, 1, 2), (0.0, 0.0, 0.0), s.criteria,
-                   max_times=s.max_inertial_times, row=prep_row, score_best=True, **hold_kw)
-    if not ok:
-        _fail(run, "the consolidation at the confining pressure", c)
-    if "H0" not in run.results:
-        run.results["H0"] = np.diag(run.engine.H).copy()
-        m = {"made_by": "quasistatic.md.triaxial_compression", "eps_a_target": 0.0, "eps_a": 0.0, "eps_v": 0.0,
-             "q_p": float((c.stress[2, 2] - 0.5 * (c.stress[0, 0] + c.stress[1, 1])) / pressure),
-             "hold": "consolidation", "pressure_target": pressure, **_equilibrium_meta(c, iso, (0, 1, 2))}
-        run.results["state_0"] = _state_packing(run.engine, m)
-    h0 = run.results["H0"]
-    cap = max(10.0 * rate, s.inertia / ti)
-    gain_per_s = 1.0 / (integral_time * ti)
+        c, ok = _relax(run, "consolidate", pressure, iso, (0, 1, 2), (0.0, 0.0, 0.0), s.criteria,
+                       max_times=s.max_inertial_times, row=prep_row, score_best=True, **hold_kw)
+        if not ok:
+            _fail(run, "the consolidation at the confining pressure", c)
+        if "H0" not in run.results:
+            run.results["H0"] = np.diag(run.engine.H).copy()
+            m = {"made_by": "quasistatic.md.triaxial_compression", "eps_a_target": 0.0, "eps_a": 0.0, "eps_v": 0.0,
+                 "q_p": float((c.stress[2, 2] - 0.5 * (c.stress[0, 0] + c.stress[1, 1])) / pressure),
+                 "hold": "consolidation", "pressure_target": pressure, **_equilibrium_meta(c, iso, (0, 1, 2))}
+            run.results["state_0"] = _state_packing(run.engine, m)
+        h0 = run.results["H0"]
+        cap = max(10.0 * rate, s.inertia / ti)
+        gain_per_s = 1.0 / (integral_time * ti)
 
-    def advance(e):
-        """One chunk at the imposed axial rate; the chunk-mean stress drives the integral
-        correction of the lateral targets."""
-        e.set_dt(_dt(e, s, pressure))
-        mean = _chunk(e, s.check_every)
-        _integral(e, mean, iso, LATERAL, s.check_every * e.dt, gain_per_s)
-        run.results["mean_stress"] = mean
-        return s.check_every
+        def advance(e):
+            """One chunk at the imposed axial rate; the chunk-mean stress drives the integral
+            correction of the lateral targets."""
+            e.set_dt(_dt(e, s, pressure))
+            mean = _chunk(e, s.check_every)
+            _integral(e, mean, iso, LATERAL, s.check_every * e.dt, gain_per_s)
+            run.results["mean_stress"] = mean
+            return s.check_every
 
-    def load_row(c):
-        return _row(run.engine, c, LOADING, pressure, h0, run.results.get("mean_stress"), fr)
+        def load_row(c):
+            return _row(run.engine, c, LOADING, pressure, h0, run.results.get("mean_stress"), fr)
 
-    for k, target in enumerate(points, start=1):
-        # ---- loading until ε_a ≥ target (whole chunks: the loading path is the same
-        # whatever the save points, since each hold works on a copy of the state)
-        name = f"load {target:g}"
-        setup, done = run.begin(name)
-        if done >= 0:
-            eng = run.engine
-            if setup and not run.results.get("loading_started"):
-                eng.set_damping(zeta)
-                eng.set_fire(False)
-                eng.set_dt(_dt(eng, s, pressure))
-                eng.set_axis_control((pressure, pressure, 0.0), (True, True, False), (0.0, 0.0, -rate), 0.0, cap)
-                run.results["loading_started"] = True
-            eng.control_floor = sound_floor
+        for k, target in enumerate(points, start=1):
+            # ---- loading until ε_a ≥ target (whole chunks: the loading path is the same
+            # whatever the save points, since each hold works on a copy of the state)
+            name = f"load {target:g}"
+            setup, done = run.begin(name)
+            if done >= 0:
+                eng = run.engine
+                if setup and not run.results.get("loading_started"):
+                    eng.set_damping(zeta)
+                    eng.set_fire(False)
+                    eng.set_dt(_dt(eng, s, pressure))
+                    eng.set_axis_control((pressure, pressure, 0.0), (True, True, False), (0.0, 0.0, -rate), 0.0, cap)
+                    run.results["loading_started"] = True
+                eng.control_floor = sound_floor
 
-            def reached(c, d, target=target):
-                return 1.0 - run.engine.H[AXIAL, AXIAL] / h0[AXIAL] >= target
+                def reached(c, d, target=target):
+                    return 1.0 - run.engine.H[AXIAL, AXIAL] / h0[AXIAL] >= target
 
-            _loop(run, name, pressure, reached, advance, 10**15, done, load_row)
-            run.engine.control_floor = run.results["tauc0"]
-        # ---- hold and save
-        _hold(run, k, target, pressure, h0, hold, hold_inertial_times, fr, creep_kw)
+                _loop(run, name, pressure, reached, advance, 10**15, done, load_row)
+                run.engine.control_floor = run.results["tauc0"]
+            # ---- hold and save
+            _hold(run, k, target, pressure, h0, hold, hold_inertial_times, fr, creep_kw)
 
-    states = [run.results[f"state_{k}"] for k in range(len(points) + 1)]
-    strains = [float(st.metadata["eps_a"]) for st in states]
-    record = run.log_arrays()
-    info = {"pressure": pressure, "strain_rate": rate, "inertia_number": inertia, "to": to, "save_at": points,
-            "zeta": zeta, "integral_time": integral_time, "sound_floor": sound_floor, "hold": hold,
-            "n": packing.n, "steps": work_steps(record), "cpu_seconds_this_process": _time.process_time() - t_cpu,
-            "hold_modes": [st.metadata.get("hold") for st in states], "settings": s.to_dict()}
-    return TriaxialResult(record, states, strains, [f"{e:.4g}" for e in strains], triaxial_summary(record), info)
+        states = [run.results[f"state_{k}"] for k in range(len(points) + 1)]
+        strains = [float(st.metadata["eps_a"]) for st in states]
+        record = run.log_arrays()
+        info = {"pressure": pressure, "strain_rate": rate, "inertia_number": inertia, "to": to, "save_at": points,
+                "zeta": zeta, "integral_time": integral_time, "sound_floor": sound_floor, "hold": hold,
+                "n": packing.n, "steps": work_steps(record), "cpu_seconds_this_process": _time.process_time() - t_cpu,
+                "hold_modes": [st.metadata.get("hold") for st in states], "settings": s.to_dict(),
+                "protocol_changes": list(run.results.get("protocol_changes", []))}
+        return TriaxialResult(record, states, strains, [f"{e:.4g}" for e in strains], triaxial_summary(record), info)
 
 
 def _hold(run: Run, k: int, target: float, pressure: float, h0, hold: str, hold_inertial_times: float,
@@ -461,6 +466,10 @@ def _hold(run: Run, k: int, target: float, pressure: float, h0, hold: str, hold_
             _save_state(run, k, target, pressure, c, targets, (0, 1, 2), "stress")
         if c is not None and not ok:  # the creep did not stop: start again from the same state at fixed ε_a
             run.engine = Engine.from_state_dict(run.results[key])
+            change = (f"hold at eps_a = {target:g}: the creep at constant stress did not stop within "
+                      f"{hold_inertial_times:g} inertial times; holding the axial strain instead")
+            run.results.setdefault("protocol_changes", []).append(change)
+            run.progress.note(f"triaxial: {change}")
         need_strain = not ok
     if need_strain:
         c, ok = _relax(run, f"hold {target:g} strain", pressure, targets, LATERAL, (0.0, 0.0, 0.0), s.criteria,
