@@ -3,8 +3,12 @@ triaxial curves, contact orientations along a path, moduli along a path, tangent
 
 The only module that imports matplotlib, lazily inside the functions and without pyplot
 (a :class:`matplotlib.figure.Figure` on the Agg canvas), so ``import quasistatic`` stays fast
-and no global backend state is touched.  Every ``plot_*`` function writes the file
-atomically (format from the suffix of ``path``: .png, .svg, .pdf) and returns the path.
+and no global backend state is touched.  Every ``plot_*`` function returns the
+:class:`~matplotlib.figure.Figure` it drew, and writes it to ``path`` only when one is given
+(atomically; format from the suffix: .png, .svg, .pdf).  The one-panel pictures take
+``ax=`` (draw into that Axes, e.g. one panel of a notebook's figure: the figure returned is
+its figure); the multi-panel ones (triaxial curves, stress–dilatancy, tangent check) lay out
+their own panels and take ``fig=`` instead (an empty Figure to draw them into).
 """
 
 from __future__ import annotations
@@ -34,6 +38,30 @@ def _figure(width: float = 6.0, height: float = 4.5):
     return fig
 
 
+def _axes(ax, width: float = 6.0, height: float = 4.5):
+    """(figure, axes): ``ax`` and its figure, or a new figure of one axes."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = _figure(width, height)
+    return fig, fig.add_subplot()
+
+
+def _panels(fig, width: float, height: float):
+    """``fig`` (an empty Figure given by the caller) or a new one of that size."""
+    if fig is None:
+        return _figure(width, height)
+    if fig.axes:
+        raise InputError("fig: give an empty Figure (this picture lays out its own panels)")
+    return fig
+
+
+def _done(fig, path):
+    """``fig``, written to ``path`` first if one is given."""
+    if path is not None:
+        _save(fig, path)
+    return fig
+
+
 def check_picture_path(path, what: str = "picture") -> str:
     """The picture format of ``path`` from its suffix; InputError naming ``what`` if unknown."""
     fmt = _FORMATS.get(Path(path).suffix.lower())
@@ -50,7 +78,7 @@ def _save(fig, path) -> Path:
     return path
 
 
-def plot_texture(tex, path, *, title: str | None = None) -> Path:
+def plot_texture(tex, path=None, *, ax=None, title: str | None = None):
     """Histogram of |cos θ| summing to z (bars) with the Legendre reconstruction over it.
 
     ``tex``: a :class:`quasistatic.texture.Texture`.  The curve is z · 2 f(x) · Δx (Δx the bin
@@ -61,8 +89,7 @@ def plot_texture(tex, path, *, title: str | None = None) -> Path:
     edges, hist = np.asarray(tex.bin_edges), np.asarray(tex.histogram)
     width = np.diff(edges)
     zname = "z*" if tex.which == "backbone" else "z"
-    fig = _figure()
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax)
     ax.bar(edges[:-1], hist, width=width, align="edge", color="#9ecae1", edgecolor="#3182bd",
            label=f"contacts ({tex.which}), Σ = {hist.sum():.3f}")
     x = np.linspace(0.0, 1.0, 401)
@@ -83,16 +110,15 @@ def plot_texture(tex, path, *, title: str | None = None) -> Path:
             bbox=dict(boxstyle="round", fc="white", ec="0.7"))
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or f"Contact orientations: P(cos θ), normalised to {zname}")
-    return _save(fig, path)
+    return _done(fig, path)
 
 
-def plot_force_distribution(summary, path, *, title: str | None = None) -> Path:
+def plot_force_distribution(summary, path=None, *, ax=None, title: str | None = None):
     """P(F/⟨F⟩) of the backbone contacts (log y), from a :class:`quasistatic.network.NetworkSummary`."""
     if summary.force_density is None:
         raise InputError("no force distribution to plot: the packing has no force-carrying backbone contacts")
     edges, dens = np.asarray(summary.force_bin_edges), np.asarray(summary.force_density)
-    fig = _figure()
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax)
     pos = dens > 0
     ax.bar(edges[:-1][pos], dens[pos], width=np.diff(edges)[pos], align="edge", color="#9ecae1",
            edgecolor="#3182bd", label=f"{summary.n_backbone_contacts} backbone contacts ({int((~pos).sum())} empty bins)")
@@ -105,15 +131,15 @@ def plot_force_distribution(summary, path, *, title: str | None = None) -> Path:
     ax.set_ylabel(r"$P(F_N/\langle F_N\rangle)$ (probability density)")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or "Normal-force distribution")
-    return _save(fig, path)
+    return _done(fig, path)
 
 
 def _in_plane_axes(axis: int) -> tuple[int, int]:
     return {1: (1, 2), 2: (0, 2), 3: (0, 1)}[axis]
 
 
-def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float | None = None,
-               thickness: float | None = None, title: str | None = None) -> Path:
+def plot_slice(packing, path=None, contacts=None, *, axis: int = 3, position: float | None = None,
+               thickness: float | None = None, ax=None, title: str | None = None):
     """A slab of ``packing`` normal to ``axis`` (1, 2, 3) with the force chains in it.
 
     The slab is centred on the plane x_axis = ``position`` (m; default the middle of the
@@ -162,8 +188,7 @@ def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float |
 
     shifts = [p * h[[b, c], b] + q * h[[b, c], c] for p in (-1, 0, 1) for q in (-1, 0, 1)]
     corners = np.array([[0, 0], h[[b, c], b], h[[b, c], b] + h[[b, c], c], h[[b, c], c]]) / dmean
-    fig = _figure(6.4, 6.0)
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax, 6.4, 6.0)
     cell = Polygon(corners, closed=True, fill=False, ec="0.3", lw=1)
     ax.add_patch(cell)
     clip = Polygon(corners, closed=True, transform=ax.transData)
@@ -211,7 +236,7 @@ def plot_slice(packing, path, contacts=None, *, axis: int = 3, position: float |
     ax.set_ylabel(f"{names[c]} / d")
     ax.set_title(title or (f"Slab |{names[a]} − {z0 / dmean:.2f} d| ≤ {0.5 * t / dmean:.2f} d: "
                            f"{idx.size} grains, {int(both.sum())} contacts"), fontsize=10)
-    return _save(fig, path)
+    return _done(fig, path)
 
 
 # ----------------------------------------------------------------------------- triaxial test
@@ -224,9 +249,9 @@ def _loading(record) -> dict:
     return {k: v[sel] for k, v in rec.items() if v.shape == sel.shape}
 
 
-def plot_triaxial(curves, path, *, critical_q_p: float | None = None,
+def plot_triaxial(curves, path=None, *, critical_q_p: float | None = None,
                   critical_packing_fraction: float | None = None,
-                  smooth: float | None = None, title: str | None = None) -> Path:
+                  smooth: float | None = None, fig=None, title: str | None = None):
     """The triaxial test against ε_a: q/P, ε_v, Φ, z*, ⟨n3²⟩, ⟨n3⁴⟩ (review Figs 6b, 12b).
 
     ``curves``: list of (label, record) with record a triaxial record (dict of 1-D arrays
@@ -243,7 +268,7 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None,
     panels = [("q_p", "q / P"), ("eps_v", r"$\epsilon_v$ (contraction > 0)"),
               ("packing_fraction", r"packing fraction $\Phi$"), ("coordination_backbone", "z*"),
               ("n2", r"$\langle n_3^2\rangle$"), ("n4", r"$\langle n_3^4\rangle$")]
-    fig = _figure(11.0, 6.6)
+    fig = _panels(fig, 11.0, 6.6)
     axes = fig.subplots(2, 3, sharex=True)
     colors = _label_colors([c[0] for c in curves])
     for (label, rec), col in zip(curves, colors):
@@ -274,10 +299,10 @@ def plot_triaxial(curves, path, *, critical_q_p: float | None = None,
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
     fig.suptitle(title or "Triaxial compression (lateral stress P held)")
-    return _save(fig, path)
+    return _done(fig, path)
 
 
-def plot_stress_dilatancy(curves, relation, path, *, along=None, title: str | None = None) -> Path:
+def plot_stress_dilatancy(curves, relation, path=None, *, along=None, fig=None, title: str | None = None):
     """Stress–dilatancy of triaxial curves (:mod:`quasistatic.md.dilatancy`).
 
     Left: smoothed q/P against the dilatancy rate d = −dε_v/dε_a (points ε_a ≥
@@ -296,7 +321,7 @@ def plot_stress_dilatancy(curves, relation, path, *, along=None, title: str | No
     unknown = sorted(set(along) - {c[0] for c in curves})
     if unknown:
         raise InputError(f"plot_stress_dilatancy: along names unknown curves {unknown}")
-    fig = _figure(11.0, 4.6)
+    fig = _panels(fig, 11.0, 4.6)
     ax, bx = fig.subplots(1, 2)
     lo, hi = 0.0, 0.0
     for (label, c), col in zip(curves, _label_colors([c[0] for c in curves])):
@@ -322,7 +347,7 @@ def plot_stress_dilatancy(curves, relation, path, *, along=None, title: str | No
     for a in (ax, bx):
         a.grid(alpha=0.3)
     fig.suptitle(title or f"Stress–dilatancy (moving averages over {relation.width:g} of ε_a)")
-    return _save(fig, path)
+    return _done(fig, path)
 
 
 def _label_colors(labels):
@@ -341,7 +366,8 @@ def _label_colors(labels):
     return [out[lab] for lab in labels]
 
 
-def plot_orientation_path(textures, labels, path, *, legendre: int | None = -1, title: str | None = None) -> Path:
+def plot_orientation_path(textures, labels, path=None, *, legendre: int | None = -1, ax=None,
+                          title: str | None = None):
     """P(cos θ) at several stages of a test (review Fig. 12a): the histograms of |cos θ| (each
     summing to its z*) as step curves, and the Legendre reconstruction from ⟨n3²⟩, ⟨n3⁴⟩ of
     the texture ``legendre`` (index; None: none) as a smooth curve.
@@ -356,8 +382,7 @@ def plot_orientation_path(textures, labels, path, *, legendre: int | None = -1, 
     edges = np.asarray(textures[0].bin_edges)
     if any(np.asarray(t.bin_edges).shape != edges.shape or not np.allclose(t.bin_edges, edges) for t in textures):
         raise InputError("plot_orientation_path: the textures must share their bins")
-    fig = _figure()
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax)
     from matplotlib import colormaps
 
     cmap = colormaps["viridis"]
@@ -379,10 +404,10 @@ def plot_orientation_path(textures, labels, path, *, legendre: int | None = -1, 
     ax.set_ylim(0, 1.9 * top)  # room for the legend above the bars
     ax.legend(fontsize=7, loc="upper left", ncol=2)
     ax.set_title(title or "Contact orientations along the triaxial test")
-    return _save(fig, path)
+    return _done(fig, path)
 
 
-def plot_path_moduli(moduli: dict, path, *, title: str | None = None) -> Path:
+def plot_path_moduli(moduli: dict, path=None, *, ax=None, title: str | None = None):
     """Voigt components of the tangent tensor against ε_a (review Fig. 11b).
 
     ``moduli``: dict with "eps_a" and "C11" … "C66" (Pa, arrays of equal length, NaN where
@@ -395,8 +420,7 @@ def plot_path_moduli(moduli: dict, path, *, title: str | None = None) -> Path:
         raise InputError("plot_path_moduli: moduli needs 'eps_a' and the components C11 ... C66") from None
     groups = (("C11", "C22", "C33", "-"), ("C12", "C13", "C23", "--"), ("C44", "C55", "C66", ":"))
     colors = ("#1f77b4", "#2ca02c", "#d62728")
-    fig = _figure(6.4, 4.8)
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax, 6.4, 4.8)
     for *names, ls in groups:
         for name, col in zip(names, colors):
             if name not in moduli:
@@ -407,10 +431,10 @@ def plot_path_moduli(moduli: dict, path, *, title: str | None = None) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(ncol=3, fontsize=8, title="solid: normal, dashed: normal coupling, dotted: shear", title_fontsize=7)
     ax.set_title(title or "Tangent moduli along the triaxial test (Voigt notation)")
-    return _save(fig, path)
+    return _done(fig, path)
 
 
-def plot_tangent_check(result, path, *, title: str | None = None) -> Path:
+def plot_tangent_check(result, path=None, *, fig=None, title: str | None = None):
     """The tangent check (review Fig. 9 insets): Δq and ε_v against the axial strain δ
     (log-log, loading and unloading) with the static prediction as lines of slope
     dq/dε_a and dε_v/dε_a, and the relative error of each measured slope against δ.
@@ -425,7 +449,7 @@ def plot_tangent_check(result, path, *, title: str | None = None) -> Path:
         p_ref = float(np.mean(d["reference"]["lateral_targets"]))
     except KeyError as exc:
         raise InputError(f"plot_tangent_check: result lacks {exc.args[0]!r}") from None
-    fig = _figure(12.0, 4.0)
+    fig = _panels(fig, 12.0, 4.0)
     a1, a2, a3 = fig.subplots(1, 3)
     x = np.geomspace(strain.min() / 2, strain.max() * 2, 50)
     for ax, key, pred, name in ((a1, "dq", dq_pred, r"$\Delta q / P$"), (a2, "dev", dev_pred, r"$\epsilon_v$")):
@@ -449,4 +473,4 @@ def plot_tangent_check(result, path, *, title: str | None = None) -> Path:
     a3.legend(fontsize=7)
     a3.grid(alpha=0.3, which="both")
     fig.suptitle(title or "Small-strain triaxial slopes by MD against the stiffness-matrix tangent")
-    return _save(fig, path)
+    return _done(fig, path)

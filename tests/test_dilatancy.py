@@ -99,8 +99,8 @@ def test_plot_stress_dilatancy(tmp_path):
     from quasistatic.plots import plot_stress_dilatancy
 
     rel = fit_stress_dilatancy([_curve(0.03, 1)])
-    out = plot_stress_dilatancy([("A1", _curve(0.03, 1)), ("D1", _curve(0.03, 2))], rel, tmp_path / "sd.png",
-                                along=["D1"])
+    out = tmp_path / "sd.png"
+    plot_stress_dilatancy([("A1", _curve(0.03, 1)), ("D1", _curve(0.03, 2))], rel, out, along=["D1"])
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(InputError, match="unknown curves"):
         plot_stress_dilatancy([("A1", _curve())], rel, tmp_path / "x.png", along=["Z9"])

@@ -157,3 +157,22 @@ def test_triaxial_announces_and_records_the_fallback_to_a_strain_hold(sample):
     again = triaxial_compression(sample, P, to=0.005, inertia_number=1e-3, hold="stress", hold_inertial_times=1e-3,
                                  progress=Progress(False, stream=quiet))
     assert quiet.getvalue() == "" and again.info["protocol_changes"] == res.info["protocol_changes"]
+
+
+# ------------------------------------------------------------------ python -m quasistatic
+def test_python_m_quasistatic_is_the_command(packing_file):
+    import os
+    import subprocess
+    from pathlib import Path
+
+    import quasistatic
+
+    env = {**os.environ, "PYTHONPATH": str(Path(quasistatic.__file__).parents[1])}
+    run = subprocess.run([sys.executable, "-m", "quasistatic", "--version"], capture_output=True, text=True, env=env)
+    assert run.returncode == 0 and run.stdout.startswith("quasistatic ")
+    run = subprocess.run([sys.executable, "-m", "quasistatic", "info", str(packing_file)], capture_output=True,
+                         text=True, env=env)
+    assert run.returncode == 0 and "fcc.h5" in run.stdout
+    run = subprocess.run([sys.executable, "-m", "quasistatic", "moduli", "no-such.h5"], capture_output=True,
+                         text=True, env=env)
+    assert run.returncode == 2 and "no such file" in run.stderr

@@ -354,14 +354,18 @@ def test_pictures(tmp_path, test_run):
     from quasistatic.plots import plot_orientation_path, plot_path_moduli, plot_triaxial
     from quasistatic.texture import texture
 
-    assert _is_png(plot_triaxial([("D1", test_run.record), ("D2", test_run.record)], tmp_path / "t.png",
-                                 critical_q_p=1.04, critical_packing_fraction=0.596))
+    plot_triaxial([("D1", test_run.record), ("D2", test_run.record)], tmp_path / "t.png",
+                  critical_q_p=1.04, critical_packing_fraction=0.596)
+    assert _is_png(tmp_path / "t.png")
     q_before = test_run.record["q_p"].copy()
-    assert _is_png(plot_triaxial([("D1", test_run.record)], tmp_path / "s.png", smooth=0.01))
+    plot_triaxial([("D1", test_run.record)], tmp_path / "s.png", smooth=0.01)
+    assert _is_png(tmp_path / "s.png")
     assert np.array_equal(test_run.record["q_p"], q_before)  # smoothing draws a copy, the record stays
     tex = [texture(s) for s in test_run.states]
-    assert _is_png(plot_orientation_path(tex, [f"eps_a = {e:.3f}" for e in test_run.strains], tmp_path / "o.png"))
-    assert _is_png(plot_path_moduli(path_moduli(test_run.states), tmp_path / "m.png"))
+    plot_orientation_path(tex, [f"eps_a = {e:.3f}" for e in test_run.strains], tmp_path / "o.png")
+    assert _is_png(tmp_path / "o.png")
+    plot_path_moduli(path_moduli(test_run.states), tmp_path / "m.png")
+    assert _is_png(tmp_path / "m.png")
     with pytest.raises(q.InputError):
         plot_triaxial([], tmp_path / "x.png")
 

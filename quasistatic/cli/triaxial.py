@@ -134,12 +134,13 @@ def _plots(path: Path, res, moduli) -> list[Path]:
     from ..texture import texture
 
     sm = res.summary.get("critical", {})
-    out = [plot_triaxial([(path.stem, res.record)], path, critical_q_p=sm.get("q_p"),
-                         critical_packing_fraction=sm.get("packing_fraction"))]
+    plot_triaxial([(path.stem, res.record)], path, critical_q_p=sm.get("q_p"),
+                  critical_packing_fraction=sm.get("packing_fraction"))
+    out = [path]
     if len(res.states) > 1:
-        tex = path.with_name(f"{path.stem}-texture{path.suffix}")
-        out.append(plot_orientation_path([texture(s) for s in res.states],
-                                         [f"eps_a = {e:.3f}" for e in res.strains], tex))
+        out.append(path.with_name(f"{path.stem}-texture{path.suffix}"))
+        plot_orientation_path([texture(s) for s in res.states], [f"eps_a = {e:.3f}" for e in res.strains], out[-1])
         if moduli is not None:
-            out.append(plot_path_moduli(moduli, path.with_name(f"{path.stem}-moduli{path.suffix}")))
+            out.append(path.with_name(f"{path.stem}-moduli{path.suffix}"))
+            plot_path_moduli(moduli, out[-1])
     return out
