@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .units import html_table
 from .validation import positive
 from .vocabulary import current_names
 
@@ -412,6 +413,17 @@ class Classification:
             "reference_pressure": self.reference_pressure, "flags": list(self.flags),
             "alternative": None if self.alternative is None else self.alternative.to_dict(),
         }
+
+    def _repr_html_(self) -> str:
+        rows = [("label", self.label, None), ("route", self.route, None), ("confidence", self.confidence, "confidence"),
+                ("p-value", self.p_value, "p_value"), ("outlier", self.outlier, None),
+                ("packing fraction Φ", self.packing_fraction, "packing_fraction"),
+                ("pressure P", self.pressure, "pressure"),
+                ("backbone coordination z*", self.coordination_backbone, "coordination_backbone"),
+                ("z* from the speeds", self.coordination_backbone_inferred, "coordination_backbone_inferred"),
+                ("reference pressure", self.reference_pressure, "reference_pressure")]
+        rows += [(f"distance to {s}", self.distances[s], None) for s in STATES]
+        return html_table("Classification", rows + [("flag", f, None) for f in self.flags])
 
     def __repr__(self) -> str:
         z = f"z*={self.coordination_backbone:.3f}" if self.coordination_backbone is not None else "z*=?"

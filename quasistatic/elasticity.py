@@ -22,6 +22,7 @@ from .errors import InputError
 from .laws import Law
 from .linalg import backend_versions
 from .static import as_static_system
+from .units import html_table
 
 
 # -- tensor utilities ----------------------------------------------------------------
@@ -168,6 +169,19 @@ class ElasticResult:
         d.update(bulk_hill=self.bulk_hill, shear_hill=self.shear_hill, poisson_ratio=self.poisson_ratio,
                  young_modulus=self.young_modulus)
         return d
+
+    def _repr_html_(self) -> str:
+        return html_table(f"ElasticResult: {self.n_particles} grains, {self.n_contacts} contacts", [
+            ("bulk modulus B", self.bulk_modulus, "bulk_modulus"), ("shear modulus G", self.shear_modulus,
+                                                                    "shear_modulus"),
+            ("P-wave speed V_P", self.wave_speed_p, "wave_speed_p"), ("S-wave speed V_S", self.wave_speed_s,
+                                                                      "wave_speed_s"),
+            ("Poisson ratio", self.poisson_ratio, "poisson_ratio"), ("pressure P", self.pressure, "pressure"),
+            ("packing fraction Φ", self.packing_fraction, "packing_fraction"),
+            ("coordination z", self.coordination, "coordination"),
+            ("backbone coordination z*", self.coordination_backbone, "coordination_backbone"),
+            ("rattler fraction x0", self.rattler_fraction, "rattler_fraction"),
+            ("density", self.density, "density")])
 
     def __repr__(self) -> str:
         return (

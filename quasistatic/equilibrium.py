@@ -15,6 +15,7 @@ from .backbone import rattlers
 from .contacts import Contacts, find_contacts
 from .errors import InputError
 from .laws import is_frictionless
+from .units import html_table
 
 
 def grain_forces(contacts: Contacts, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -58,6 +59,14 @@ class EquilibriumReport:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def _repr_html_(self) -> str:
+        return html_table("EquilibriumReport (non-rattler grains)", [
+            ("max net force / ⟨F_N⟩", self.force_residual, "force_residual"),
+            ("max net torque / (⟨F_N⟩ ⟨d⟩)", self.torque_residual, "torque_residual"),
+            ("mean normal force ⟨F_N⟩", self.mean_normal_force, "mean_normal_force"),
+            ("pressure P", self.pressure, "pressure"), ("contacts", self.n_contacts, None),
+            ("rattler fraction x0", self.rattler_fraction, "rattler_fraction")])
 
     def __str__(self) -> str:
         return (

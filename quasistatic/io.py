@@ -12,6 +12,9 @@ Schema (version 2, documented in docs/hdf5.md)::
     /log/<name>             optional: 1-D arrays of a run's log, all of one length
     /results/<name>         optional: attrs json (JSON text of the result dict)
 
+Every dataset of a quantity with a unit carries it as the attribute ``units`` (positions,
+radii, box "m"; normal_force, tangential_force "N"; log columns as quasistatic.units.UNITS
+lists them): for a person or another tool reading the file; the reader ignores it.
 Files are written to a temporary file in the same folder, then renamed: a crash never
 leaves a half-written file (:func:`atomic_path`, which also removes the stale temporaries of
 killed writers and turns a full disk into OutputError).  A file that is not ours, is
@@ -46,6 +49,7 @@ from . import __version__
 from .box import Box
 from .errors import FileFormatError, FileWarning, InputError, OutputError
 from .packing import ContactForces, Material, Packing
+from .units import UNITS
 from .vocabulary import current_metadata, current_names
 
 FORMAT = "quasistatic"
@@ -361,18 +365,25 @@ def strict_dumps(obj, **kwargs) -> str:
     return json.dumps(_finite(json.loads(dumps(obj))), allow_nan=False, **kwargs)
 
 
+def _write_dataset(group: h5py.Group, name: str, data) -> None:
+    """Dataset ``name`` of ``group`` with, for a quantity of quasistatic.units.UNITS, its SI
+    unit as the attribute ``units`` (for the reader's eye and other tools; never read back)."""
+    ds = group.create_dataset(name, data=data)
+    if name in UNITS:
+        ds.attrs["units"] = UNITS[name]
+
+
 def write_packing(group: h5py.Group, packing: Packing) -> None:
     """Write ``packing`` into an open HDF5 group."""
-    group.create_dataset("positions", data=packing.positions)
-    group.create_dataset("radii", data=packing.radii)
-    group.create_dataset("box", data=packing.box.matrix)
+    for name, data in (("positions", packing.positions), ("radii", packing.radii), ("box", packing.box.matrix)):
+        _write_dataset(group, name, data)
     group.attrs["material"] = dumps(packing.material.to_dict())
     group.attrs["metadata"] = dumps(packing.metadata)
     cf = packing.contact_forces
     if cf is not None:
         g = group.create_group("contact_forces")
         for name in ("i", "j", "image", "normal_force", "tangential_force"):
-            g.create_dataset(name, data=getattr(cf, name))
+            _write_dataset(g, name, getattr(cf, name))
 
 
 def _text_attr(value):
@@ -536,7 +547,7 @@ def save(path, packing: Packing, *, series=(), labels=None, log: dict | None = N
             if log:
                 g = f.create_group("log")
                 for name, values in log.items():
-                    g.create_dataset(name, data=np.asarray(values))
+                    _write_dataset(g, name, np.asarray(values))
             if results:
                 g = f.create_group("results")
                 for name, value in results.items():

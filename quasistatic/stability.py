@@ -42,6 +42,7 @@ from .laws import Law
 from .linalg import factorize
 from .packing import Packing
 from .static import as_static_system
+from .units import html_table
 
 #: Eigenvalues with |λ| ≤ ZERO_TOL·λ_max count as zero.  Rounding of the eigenvalues of a
 #: symmetric matrix is ~ c·ε·‖K‖ with ε = 2.2e-16 and c ≲ √n (≤ 1e3 for 1e6 unknowns),
@@ -155,6 +156,17 @@ class StabilityResult:
             if isinstance(val, float) and not np.isfinite(val):
                 d[k] = None
         return d
+
+    def _repr_html_(self) -> str:
+        return html_table(f"StabilityResult: {self.n_particles} grains, {self.n_contacts} contacts", [
+            ("verdict", self.verdict, None), ("reliable", self.reliable, None), ("decided by", self.decided_by, None),
+            ("lowest eigenvalue", self.lowest_eigenvalue, "lowest_eigenvalue"),
+            ("margin λ_min/⟨K_ii⟩", self.margin, "margin"), ("condition", self.condition, "condition"),
+            ("floppy mechanisms", self.zero_modes.get("floppy", 0), None),
+            ("rolling mechanisms", self.zero_modes.get("rolling", 0), None),
+            ("rattlers", self.n_rattlers, None), ("hyperstaticity h", self.hyperstaticity, None),
+            ("backbone coordination z*", self.coordination_backbone, "coordination_backbone"),
+            ("max net force / ⟨F_N⟩", self.force_residual, "force_residual")])
 
     def __repr__(self) -> str:
         z = self.zero_modes

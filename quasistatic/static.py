@@ -37,6 +37,7 @@ from .errors import InputError
 from .laws import Law, is_frictionless
 from .packing import Packing
 from .reduction import ReducedSolver, Reduction, is_symmetric, reduce_dofs, reduced_solver
+from .units import html_table
 
 __all__ = ["StaticSystem", "static_system", "as_static_system"]
 
@@ -172,6 +173,13 @@ class StaticSystem:
             cache[key] = reduced_solver(self.stiffness, self.reduction, method=method, ordering=ordering,
                                         packing=self.packing, matrix=self.reduced_matrix, **opts)
         return cache[key]
+
+    def _repr_html_(self) -> str:
+        return html_table("StaticSystem", [
+            ("grains", self.packing.n, None), ("contacts", len(self.contacts), None),
+            ("backbone contacts", int(self.backbone.sum()), None), ("rattlers", int(self.rattlers.sum()), None),
+            ("backbone coordination z*", self.coordination_backbone, "coordination_backbone"),
+            ("prestress terms", self.prestress, None), ("sliding contacts", self.sliding, None)])
 
     def __repr__(self) -> str:
         return (f"StaticSystem(n={self.packing.n}, contacts={len(self.contacts)}, "

@@ -35,6 +35,7 @@ from .backbone import backbone_contacts, rattlers
 from .contacts import Contacts, find_contacts
 from .errors import InputError
 from .laws import is_frictionless
+from .units import html_table
 
 __all__ = [
     "Texture", "texture", "texture_from_normals", "fabric_tensors", "deviatoric_fabric",
@@ -233,6 +234,15 @@ class Texture:
                 v = {str(k): (a.tolist() if isinstance(a, np.ndarray) else a) for k, a in v.items()}
             out[f.name] = v
         return out
+
+    def _repr_html_(self) -> str:
+        axis = self.axis if isinstance(self.axis, int) else "(" + ", ".join(f"{a:.3g}" for a in self.axis) + ")"
+        return html_table(f"Texture of the {self.which} contacts about axis {axis}", [
+            ("contacts", self.n_contacts, None), ("coordination", self.coordination, "coordination"),
+            ("⟨n²⟩ (isotropic 1/3)", self.n2, "n2"), ("⟨n⁴⟩ (isotropic 1/5)", self.n4, "n4"),
+            ("⟨P2⟩", self.p2, "p2"), ("⟨P4⟩", self.p4, "p4"),
+            ("|D2|", self.deviator2_norm, "deviator2_norm"), ("|D4|", self.deviator4_norm, "deviator4_norm"),
+            ("axisymmetric", self.axisymmetric, None)])
 
     def __repr__(self) -> str:
         ax = f"{self.axis}" if isinstance(self.axis, int) else "(" + ", ".join(f"{a:.3g}" for a in self.axis) + ")"

@@ -174,10 +174,12 @@ def add_law_option(parser, help_default: str = "the law stored in the file") -> 
 
 
 def print_json(obj) -> None:
-    """One strict-JSON object on stdout (NaN and infinities as null)."""
+    """One strict-JSON object on stdout (NaN and infinities as null), with the ``units`` map
+    of its quantities (quasistatic.units) last."""
     from ..io import strict_dumps  # h5py: only when a command prints JSON
+    from ..units import with_units
 
-    sys.stdout.write(strict_dumps(obj, indent=2) + "\n")
+    sys.stdout.write(strict_dumps(with_units(obj), indent=2) + "\n")
 
 
 def table(rows, headers) -> str:

@@ -35,6 +35,7 @@ from ..backbone import rattlers
 from ..errors import ConvergenceError, InputError
 from ..laws import is_frictionless
 from ..packing import Packing
+from ..units import html_table
 from ..validation import positive
 from .engine import Check, Engine, _Pairs
 from .layout import P_TARGET
@@ -278,6 +279,19 @@ class TriaxialResult:
     labels: list
     summary: dict
     info: dict = field(default_factory=dict)
+
+    def _repr_html_(self) -> str:
+        sm, crit = self.summary, self.summary.get("critical", {})
+        rows = [("confining pressure P", self.info.get("pressure"), "pressure"),
+                ("final axial strain", self.info.get("to"), "eps_a"), ("saved states", len(self.states), None),
+                ("peak q/P", sm.get("q_peak_p"), "q_p"), ("axial strain at the peak", sm.get("eps_peak"), "eps_a"),
+                ("friction angle at the peak", sm.get("friction_angle_peak_deg"), "friction_angle_peak_deg")]
+        if crit:
+            rows += [("critical q/P", crit["q_p"], "q_p"),
+                     ("critical friction angle", crit["friction_angle_critical_deg"], "friction_angle_critical_deg"),
+                     ("critical packing fraction", crit["packing_fraction"], "packing_fraction")]
+        rows += [("protocol change", c, None) for c in self.info.get("protocol_changes", [])]
+        return html_table("TriaxialResult", rows)
 
     def loading(self) -> dict:
         """The record's loading rows only (the curve q/P, ε_v, Φ … against ε_a)."""
