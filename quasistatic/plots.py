@@ -14,11 +14,15 @@ their own panels and take ``fig=`` instead (an empty Figure to draw them into).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import InputError
 from .io import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["plot_texture", "plot_force_distribution", "plot_slice", "plot_triaxial", "plot_orientation_path",
            "plot_path_moduli", "plot_tangent_check", "plot_stress_dilatancy"]
@@ -78,7 +82,7 @@ def _save(fig, path) -> Path:
     return path
 
 
-def plot_texture(tex, path=None, *, ax=None, title: str | None = None):
+def plot_texture(tex, path=None, *, ax=None, title: str | None = None) -> Figure:
     """Histogram of |cos θ| summing to z (bars) with the Legendre reconstruction over it.
 
     ``tex``: a :class:`quasistatic.texture.Texture`.  The curve is z · 2 f(x) · Δx (Δx the bin
@@ -113,7 +117,7 @@ def plot_texture(tex, path=None, *, ax=None, title: str | None = None):
     return _done(fig, path)
 
 
-def plot_force_distribution(summary, path=None, *, ax=None, title: str | None = None):
+def plot_force_distribution(summary, path=None, *, ax=None, title: str | None = None) -> Figure:
     """P(F/⟨F⟩) of the backbone contacts (log y), from a :class:`quasistatic.network.NetworkSummary`."""
     if summary.force_density is None:
         raise InputError("no force distribution to plot: the packing has no force-carrying backbone contacts")
@@ -139,7 +143,7 @@ def _in_plane_axes(axis: int) -> tuple[int, int]:
 
 
 def plot_slice(packing, path=None, contacts=None, *, axis: int = 3, position: float | None = None,
-               thickness: float | None = None, ax=None, title: str | None = None):
+               thickness: float | None = None, ax=None, title: str | None = None) -> Figure:
     """A slab of ``packing`` normal to ``axis`` (1, 2, 3) with the force chains in it.
 
     The slab is centred on the plane x_axis = ``position`` (m; default the middle of the
@@ -251,7 +255,7 @@ def _loading(record) -> dict:
 
 def plot_triaxial(curves, path=None, *, critical_q_p: float | None = None,
                   critical_packing_fraction: float | None = None,
-                  smooth: float | None = None, fig=None, title: str | None = None):
+                  smooth: float | None = None, fig=None, title: str | None = None) -> Figure:
     """The triaxial test against ε_a: q/P, ε_v, Φ, z*, ⟨n3²⟩, ⟨n3⁴⟩ (review Figs 6b, 12b).
 
     ``curves``: list of (label, record) with record a triaxial record (dict of 1-D arrays
@@ -302,7 +306,7 @@ def plot_triaxial(curves, path=None, *, critical_q_p: float | None = None,
     return _done(fig, path)
 
 
-def plot_stress_dilatancy(curves, relation, path=None, *, along=None, fig=None, title: str | None = None):
+def plot_stress_dilatancy(curves, relation, path=None, *, along=None, fig=None, title: str | None = None) -> Figure:
     """Stress–dilatancy of triaxial curves (:mod:`quasistatic.md.dilatancy`).
 
     Left: smoothed q/P against the dilatancy rate d = −dε_v/dε_a (points ε_a ≥
@@ -367,7 +371,7 @@ def _label_colors(labels):
 
 
 def plot_orientation_path(textures, labels, path=None, *, legendre: int | None = -1, ax=None,
-                          title: str | None = None):
+                          title: str | None = None) -> Figure:
     """P(cos θ) at several stages of a test (review Fig. 12a): the histograms of |cos θ| (each
     summing to its z*) as step curves, and the Legendre reconstruction from ⟨n3²⟩, ⟨n3⁴⟩ of
     the texture ``legendre`` (index; None: none) as a smooth curve.
@@ -407,7 +411,7 @@ def plot_orientation_path(textures, labels, path=None, *, legendre: int | None =
     return _done(fig, path)
 
 
-def plot_path_moduli(moduli: dict, path=None, *, ax=None, title: str | None = None):
+def plot_path_moduli(moduli: dict, path=None, *, ax=None, title: str | None = None) -> Figure:
     """Voigt components of the tangent tensor against ε_a (review Fig. 11b).
 
     ``moduli``: dict with "eps_a" and "C11" … "C66" (Pa, arrays of equal length, NaN where
@@ -434,7 +438,7 @@ def plot_path_moduli(moduli: dict, path=None, *, ax=None, title: str | None = No
     return _done(fig, path)
 
 
-def plot_tangent_check(result, path=None, *, fig=None, title: str | None = None):
+def plot_tangent_check(result, path=None, *, fig=None, title: str | None = None) -> Figure:
     """The tangent check (review Fig. 9 insets): Δq and ε_v against the axial strain δ
     (log-log, loading and unloading) with the static prediction as lines of slope
     dq/dε_a and dε_v/dε_a, and the relative error of each measured slope against δ.
