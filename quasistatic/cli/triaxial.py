@@ -8,7 +8,15 @@ from pathlib import Path
 
 from ..errors import InputError
 from ._common import add_packing_arguments, input_files, positive_list
-from ._md import add_inertia_number, add_run_arguments, best_state_saved, checkpoint_path, locked_outputs, read_start
+from ._md import (
+    add_inertia_number,
+    add_run_arguments,
+    best_state_saved,
+    checkpoint_path,
+    locked_outputs,
+    md_progress,
+    read_start,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -80,7 +88,7 @@ def run(args) -> int:
     with best_state_saved(out):
         res = triaxial_compression(pack, args.pressure, to=args.to, strain_rate=args.strain_rate,
                                    inertia_number=args.inertia_number, save_at=save_at, zeta=args.zeta,
-                                   hold=args.hold, progress=not args.quiet, checkpoint=ckpt,
+                                   hold=args.hold, progress=md_progress(args), checkpoint=ckpt,
                                    checkpoint_interval=args.checkpoint_interval)
     md_cpu = time.process_time() - t0
     results = {"triaxial": {**res.info, "summary": res.summary, "strains": res.strains}}
@@ -126,12 +134,13 @@ def _plots(path: Path, res, moduli) -> list[Path]:
     from ..texture import texture
 
     sm = res.summary.get("critical", {})
-    out = [plot_triaxial([(path.stem, res.record)], path, critical_q_p=sm.get("q_p"),
-                         critical_packing_fraction=sm.get("packing_fraction"))]
+    plot_triaxial([(path.stem, res.record)], path, critical_q_p=sm.get("q_p"),
+                  critical_packing_fraction=sm.get("packing_fraction"))
+    out = [path]
     if len(res.states) > 1:
-        tex = path.with_name(f"{path.stem}-texture{path.suffix}")
-        out.append(plot_orientation_path([texture(s) for s in res.states],
-                                         [f"eps_a = {e:.3f}" for e in res.strains], tex))
+        out.append(path.with_name(f"{path.stem}-texture{path.suffix}"))
+        plot_orientation_path([texture(s) for s in res.states], [f"eps_a = {e:.3f}" for e in res.strains], out[-1])
         if moduli is not None:
-            out.append(plot_path_moduli(moduli, path.with_name(f"{path.stem}-moduli{path.suffix}")))
+            out.append(path.with_name(f"{path.stem}-moduli{path.suffix}"))
+            plot_path_moduli(moduli, out[-1])
     return out
