@@ -14,12 +14,10 @@ import shlex
 
 import numpy as np
 
-from quasistatic import __version__
 from quasistatic.errors import InputError
-from quasistatic.io import atomic_path
 from quasistatic.packing import Packing
 
-from ._common import TextFile, build_packing, fmt17, make_material, source_metadata
+from ._common import TextFile, build_packing, make_material, source_metadata
 from .units import get_units
 
 
@@ -139,16 +137,11 @@ def read(path, *, frame=None, units=None, law=None, density=None) -> Packing:
                          box_line=s0 + 2, material=material, metadata=meta)
 
 
-def write(path, packing: Packing, *, species: str = "G") -> None:
-    """Write ``packing`` as one extended-XYZ frame (SI, full precision), readable by OVITO."""
-    lat = " ".join(fmt17(v) for v in packing.box.matrix.T.ravel())
-    out = [str(packing.n),
-           f'Lattice="{lat}" Origin="0 0 0" pbc="T T T" Properties=species:S:1:pos:R:3:radius:R:1 '
-           f'units=SI writer="quasistatic {__version__}"']
-    out += [f"{species} {fmt17(p[0])} {fmt17(p[1])} {fmt17(p[2])} {fmt17(r)}"
-            for p, r in zip(packing.positions, packing.radii)]
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(out) + "\n")
+def write(path, packing: Packing, *, species: str = "X") -> None:
+    """Write ``packing`` as one extended-XYZ frame with its grain properties (readable by OVITO
+    and ASE): :func:`loaders.export.write_extxyz`."""
+    from .export import write_extxyz
+    write_extxyz(path, packing, species=species)
 
 
 def sniff(head: str) -> bool:

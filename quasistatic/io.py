@@ -164,10 +164,10 @@ def atomic_path(path):
 #: (An old pickle checkpoint is left to the checkpoint reader, which refuses it unread and says why.)
 REPLACEABLE = {
     "hdf5": {"quasistatic-hdf5"}, "checkpoint": {"zip", "pickle"}, "npz": {"zip"}, "png": {"png"}, "pdf": {"pdf"},
-    "svg": {"xml"}, "graphml": {"xml"}, "text": {"text"}, "folder": set(),
+    "svg": {"xml"}, "graphml": {"xml"}, "vtu": {"xml"}, "text": {"text"}, "folder": set(),
 }
 _SUFFIX_KINDS = {".h5": "hdf5", ".hdf5": "hdf5", ".ckpt": "checkpoint", ".npz": "npz", ".png": "png",
-                 ".pdf": "pdf", ".svg": "svg", ".graphml": "graphml"}
+                 ".pdf": "pdf", ".svg": "svg", ".graphml": "graphml", ".vtu": "vtu"}
 _KIND_NAMES = {
     "quasistatic-hdf5": "a quasistatic HDF5 file", "hdf5": "an HDF5 file not written by quasistatic",
     "hdf5-locked": "an HDF5 file open in another process", "zip": "a zip (npz, checkpoint) archive",
@@ -278,7 +278,7 @@ def guard_outputs(outputs: dict, *, inputs=()) -> None:
 def _describe(kind: str) -> str:
     return {"hdf5": "a quasistatic HDF5 file", "checkpoint": "an md checkpoint", "npz": "an npz archive",
             "png": "a PNG picture", "pdf": "a PDF document", "svg": "an SVG picture",
-            "graphml": "a GraphML file", "text": "a text file"}[kind]
+            "graphml": "a GraphML file", "vtu": "a VTK (.vtu) file", "text": "a text file"}[kind]
 
 
 @contextmanager
