@@ -17,6 +17,7 @@ from quasistatic.cli import main
 from quasistatic.contacts import find_contacts
 from quasistatic.equilibrium import grain_forces
 from quasistatic.errors import InputError
+from quasistatic.io import load
 
 DATA = Path(__file__).parent / "data"
 ROOT = Path(__file__).parents[1]
@@ -199,3 +200,18 @@ def test_vtu_without_meshio_says_which_extra(hm, tmp_path, monkeypatch):
     with pytest.raises(MissingDependencyError, match=r"quasistatic\[formats\]"):
         export.write(tmp_path / "p.vtu", hm)
     assert not list(tmp_path.iterdir())
+
+
+def test_cli_round_trip_through_the_ovito_pair(tmp_path, capsys):
+    """convert → .data + contacts .local → convert back: the same contacts and forces."""
+    dump, local = str(DATA / "hm.dump"), str(DATA / "hm.local")
+    for out in ("hm.data", "contacts.local", "direct.h5"):
+        assert main(["convert", dump, "--forces", local, "-o", str(tmp_path / out)]) == 0
+    assert main(["convert", str(tmp_path / "hm.data"), "--forces", str(tmp_path / "contacts.local"),
+                 "-o", str(tmp_path / "back.h5")]) == 0
+    assert "yes (tolerance" in capsys.readouterr().out.split("wrote")[-2]  # the back conversion's table
+    a, b = (find_contacts(load(tmp_path / f)) for f in ("direct.h5", "back.h5"))  # sorted by (i, j)
+    np.testing.assert_array_equal(a.i, b.i)
+    np.testing.assert_array_equal(a.j, b.j)
+    np.testing.assert_allclose(b.normal_force, a.normal_force, rtol=1e-12)
+    np.testing.assert_allclose(b.tangential_force, a.tangential_force, rtol=0, atol=1e-12 * float(a.normal_force.max()))
