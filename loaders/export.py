@@ -116,7 +116,7 @@ def write_vtu(path, packing: Packing, *, contacts: Contacts | None = None) -> No
     ``net_force`` (3), ``grain`` (index of the grain a point shows) and ``image`` (1 for
     an added image point).  Cells: one ``vertex`` per grain, then one ``line`` per contact
     with cell data ``normal_force`` and ``tangential_force_magnitude`` (N; NaN on the
-    vertex cells).
+    vertex cells); no line block when there are no contacts.
     """
     meshio = require("meshio")
     g = grain_properties(packing, contacts)
@@ -126,11 +126,13 @@ def write_vtu(path, packing: Packing, *, contacts: Contacts | None = None) -> No
     point_data = {"radius": g.radius[grain], "coordination": g.coordination[grain].astype(np.int32),
                   "rattler": g.rattler[grain].astype(np.int8), "net_force": g.net_force[grain],
                   "grain": grain.astype(np.int32), "image": (np.arange(len(grain)) >= n).astype(np.int8)}
-    none = np.full(n, np.nan)
-    cell_data = {"normal_force": [none, np.asarray(c.normal_force, dtype=float)],
-                 "tangential_force_magnitude": [none, np.linalg.norm(c.tangential_force, axis=1)]}
-    mesh = meshio.Mesh(points, [("vertex", np.arange(n).reshape(-1, 1)), ("line", lines)],
-                       point_data=point_data, cell_data=cell_data)
+    cells = [("vertex", np.arange(n).reshape(-1, 1))]
+    cell_data = {"normal_force": [np.full(n, np.nan)], "tangential_force_magnitude": [np.full(n, np.nan)]}
+    if len(c):  # an empty block does not survive a VTK file: without contacts, grains only
+        cells.append(("line", lines))
+        cell_data["normal_force"].append(np.asarray(c.normal_force, dtype=float))
+        cell_data["tangential_force_magnitude"].append(np.linalg.norm(c.tangential_force, axis=1))
+    mesh = meshio.Mesh(points, cells, point_data=point_data, cell_data=cell_data)
     with atomic_path(path) as tmp:
         meshio.write(tmp, mesh, file_format="vtu")
 

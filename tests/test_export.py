@@ -215,3 +215,17 @@ def test_cli_round_trip_through_the_ovito_pair(tmp_path, capsys):
     np.testing.assert_array_equal(a.j, b.j)
     np.testing.assert_allclose(b.normal_force, a.normal_force, rtol=1e-12)
     np.testing.assert_allclose(b.tangential_force, a.tangential_force, rtol=0, atol=1e-12 * float(a.normal_force.max()))
+
+
+def test_vtu_of_a_packing_without_contacts(tmp_path):
+    import quasistatic as q
+
+    meshio = pytest.importorskip("meshio")
+    box = q.Box(np.diag([1e-2] * 3))
+    p = q.Packing(np.array([[2e-3, 5e-3, 5e-3], [6e-3, 5e-3, 5e-3]]), np.array([1e-3, 1e-3]), box,
+                  q.Material(q.HertzMindlin(), 2500.0))
+    export.write(tmp_path / "p.vtu", p)
+    mesh = meshio.read(tmp_path / "p.vtu")
+    assert [c.type for c in mesh.cells] == ["vertex"] and len(mesh.points) == 2
+    assert np.isnan(mesh.cell_data["normal_force"][0]).all()
+    np.testing.assert_array_equal(mesh.point_data["rattler"], 1)
