@@ -65,21 +65,26 @@ def grain_properties(packing: Packing, contacts: Contacts | None = None) -> Grai
                            grain_forces(c, packing.radii)[0], c)
 
 
-def write_extxyz(path, packing: Packing, *, contacts: Contacts | None = None, species: str = "X") -> None:
-    """One extended-XYZ frame of ``packing`` with its grain properties (SI, full precision).
+def write_extxyz(path, packing: Packing, *, contacts: Contacts | None = None, species: str = "X",
+                 properties: bool = True) -> None:
+    """One extended-XYZ frame of ``packing`` (SI, full precision), with its grain properties
+    (:func:`grain_properties`) unless ``properties`` is False (positions and radii only: what
+    :func:`loaders.write` writes, for any packing, even one whose contacts cannot be found).
 
     ``species``: the species column, ``X`` by default (ASE's symbol for "no element": any
     other name that is not a chemical symbol makes ASE fail; OVITO takes any name).
     """
-    g = grain_properties(packing, contacts)
     lat = " ".join(fmt17(v) for v in packing.box.matrix.T.ravel())
-    out = [str(packing.n),
-           f'Lattice="{lat}" Origin="0 0 0" pbc="T T T" '
-           "Properties=species:S:1:pos:R:3:radius:R:1:coordination:I:1:rattler:L:1:net_force:R:3 "
-           f'units=SI writer="quasistatic {__version__}"']
-    out += [f"{species} {fmt17(p[0])} {fmt17(p[1])} {fmt17(p[2])} {fmt17(r)} {z} {'T' if rat else 'F'} "
-            f"{fmt17(f[0])} {fmt17(f[1])} {fmt17(f[2])}"
-            for p, r, z, rat, f in zip(packing.positions, g.radius, g.coordination, g.rattler, g.net_force)]
+    cols = "species:S:1:pos:R:3:radius:R:1"
+    rows = [f"{species} {fmt17(p[0])} {fmt17(p[1])} {fmt17(p[2])} {fmt17(r)}"
+            for p, r in zip(packing.positions, packing.radii)]
+    if properties:
+        g = grain_properties(packing, contacts)
+        cols += ":coordination:I:1:rattler:L:1:net_force:R:3"
+        rows = [f"{row} {z} {'T' if rat else 'F'} {fmt17(f[0])} {fmt17(f[1])} {fmt17(f[2])}"
+                for row, z, rat, f in zip(rows, g.coordination, g.rattler, g.net_force)]
+    out = [str(packing.n), f'Lattice="{lat}" Origin="0 0 0" pbc="T T T" Properties={cols} '
+                           f'units=SI writer="quasistatic {__version__}"', *rows]
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(out) + "\n")
 

@@ -138,10 +138,11 @@ def read(path, *, frame=None, units=None, law=None, density=None) -> Packing:
 
 
 def write(path, packing: Packing, *, species: str = "X") -> None:
-    """Write ``packing`` as one extended-XYZ frame with its grain properties (readable by OVITO
-    and ASE): :func:`loaders.export.write_extxyz`."""
+    """Write ``packing`` as one extended-XYZ frame (SI, full precision), readable by OVITO and
+    ASE: :func:`loaders.export.write_extxyz` without the grain properties (``quasistatic
+    convert -o OUT.xyz`` adds them)."""
     from .export import write_extxyz
-    write_extxyz(path, packing, species=species)
+    write_extxyz(path, packing, species=species, properties=False)
 
 
 def sniff(head: str) -> bool:

@@ -61,12 +61,23 @@ def test_extxyz_reads_back_with_ase(hm, tmp_path):
     np.testing.assert_array_equal(atoms.arrays["coordination"], g.coordination)
     np.testing.assert_array_equal(atoms.arrays["rattler"], g.rattler)
     np.testing.assert_array_equal(atoms.arrays["net_force"], g.net_force)
-    # our own reader reads it too, and loaders.write(".xyz") is the same writer
+    # our own reader reads it too
     back = loaders.read(out)
     np.testing.assert_array_equal(back.positions, hm.wrapped().positions)
     np.testing.assert_array_equal(back.radii, hm.radii)
-    loaders.write(tmp_path / "same.xyz", hm)
-    assert (tmp_path / "same.xyz").read_text() == out.read_text()
+
+
+def test_loaders_write_xyz_is_the_same_writer_without_properties(hm, tmp_path):
+    """loaders.write(".xyz") writes any packing (no contacts needed) and ASE reads it (species X)."""
+    ase_io = pytest.importorskip("ase.io")
+    loaders.write(tmp_path / "plain.xyz", hm)
+    export.write(tmp_path / "full.xyz", hm)
+    plain, full = ((tmp_path / f).read_text().splitlines() for f in ("plain.xyz", "full.xyz"))
+    assert "Properties=species:S:1:pos:R:3:radius:R:1 " in plain[1]
+    assert all(f.startswith(p + " ") for p, f in zip(plain[2:], full[2:]))
+    atoms = ase_io.read(tmp_path / "plain.xyz", format="extxyz")
+    np.testing.assert_array_equal(atoms.get_positions(), hm.positions)
+    np.testing.assert_array_equal(atoms.arrays["radius"], hm.radii)
 
 
 def _segments(mesh):
