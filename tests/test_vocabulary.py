@@ -372,7 +372,8 @@ def test_every_command_reading_a_packing_takes_the_reader_options_of_convert():
     def options(p):
         return {o for a in p._actions for o in a.option_strings if o not in getattr(a, "deprecated", ())}
 
-    reader = options(sub.choices["convert"]) - {"-h", "--help", "-o", "--output", "--json", "--equilibrium-tolerance"}
+    reader = options(sub.choices["convert"]) - {"-h", "--help", "-o", "--output", "--to", "--json",
+                                                "--equilibrium-tolerance"}
     assert {"--format", "--units", "--box", "--law", "--density", "--index", "--timestep", "--radius", "--forces",
             "--forces-format", "--columns", "--force-on"} == reader
     readers = [name for name, p in sub.choices.items() if any(a.dest == "file" for a in p._actions)]
