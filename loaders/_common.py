@@ -623,6 +623,8 @@ def ids_metadata(sorted_ids: np.ndarray):
 
 def finite_rows(tf: TextFile, values: np.ndarray, rows: np.ndarray, what: str) -> None:
     """Error naming the line of the first row of ``values`` (n, ...) that is not finite."""
+    if len(values) == 0:  # no rows (e.g. the contacts of a packing without contacts): nothing to check
+        return
     bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
     if bad.any():
         k = int(np.argmax(bad))

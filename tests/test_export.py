@@ -240,3 +240,16 @@ def test_vtu_of_a_packing_without_contacts(tmp_path):
     assert [c.type for c in mesh.cells] == ["vertex"] and len(mesh.points) == 2
     assert np.isnan(mesh.cell_data["normal_force"][0]).all()
     np.testing.assert_array_equal(mesh.point_data["rattler"], 1)
+
+
+def test_contacts_of_a_packing_without_contacts_read_back_empty(tmp_path):
+    """A dump local with no rows (a gas) reads back as no contacts, not as a traceback."""
+    import loaders
+    import quasistatic as q
+
+    box = q.Box(np.diag([1e-2] * 3))
+    p = q.Packing(np.array([[2e-3, 5e-3, 5e-3], [6e-3, 5e-3, 5e-3]]), np.array([1e-3, 1e-3]), box,
+                  q.Material(q.HertzMindlin(), 2500.0))
+    export.write_contacts(tmp_path / "p.local", p)
+    forces = loaders.read_forces(tmp_path / "p.local", p)
+    assert len(forces.i) == 0 and forces.normal_force.shape == (0,)
