@@ -47,6 +47,8 @@ from ._common import (
     make_material,
     source_metadata,
     source_of,
+    text_resolution,
+    warn_coarse_positions,
 )
 
 SPHERE_FORMATS = {"x_y_z_r": ["x", "y", "z", "r"], "x_y_z_r_matid": ["x", "y", "z", "r", "matId"],
@@ -162,8 +164,12 @@ def read(path, *, box=None, units=None, law=None, density=None, unwrapped=False)
         material = make_material(law, density, file_density)
     except InputError as exc:
         raise tf.error(None, str(exc)) from None
-    return build_packing(tf, pos, radii, h * u.length, rows=rows[order], box_line=box_line, unwrapped=unwrapped,
-                         material=material, metadata=meta)
+    packing = build_packing(tf, pos, radii, h * u.length, rows=rows[order], box_line=box_line, unwrapped=unwrapped,
+                            material=material, metadata=meta)
+    xyz = [names.index(c) for c in ("x", "y", "z")]
+    warn_coarse_positions(tf, packing, text_resolution([tf.lines[k].split()[c] for k in data[:1000] for c in xyz])
+                          * u.length)
+    return packing
 
 
 def read_forces(path, packing: Packing, *, units=None) -> ContactForces:

@@ -332,3 +332,24 @@ def test_text_resolution():
     from loaders._common import text_resolution
     assert text_resolution(["0.00123457", "1.23457e-03", "-0.00000001", "0.5"]) == pytest.approx(1e-8)
     assert text_resolution(["12", "1.5E+2", "3"]) == 1.0
+
+
+def test_coarse_positions_in_a_yade_file_warn(tmp_path):
+    """YADE sphere exports are checked like the others (rounded to 1e-8 m here)."""
+    lines = (DATA / "yade_spheres.txt").read_text().splitlines()
+    out = []
+    for line in lines:
+        tok = line.split()
+        if line.startswith("#") or len(tok) < 4:
+            out.append(line)
+            continue
+        for c in (1, 2, 3):  # the file's format: id x y z r matId
+            tok[c] = f"{float(tok[c]):.8f}"
+        out.append(" ".join(tok))
+    f = tmp_path / "coarse_yade.txt"
+    f.write_text("\n".join(out) + "\n")
+    with pytest.warns(loaders.LoaderWarning, match=r"coarse_yade\.txt: positions are printed to 1e-08 m"):
+        loaders.read(f, format="yade")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", loaders.LoaderWarning)
+        loaders.read(DATA / "yade_spheres.txt", format="yade")
