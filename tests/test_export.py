@@ -220,7 +220,7 @@ def test_cli_round_trip_through_the_ovito_pair(tmp_path, capsys):
         assert main(["convert", dump, "--forces", local, "-o", str(tmp_path / out)]) == 0
     assert main(["convert", str(tmp_path / "hm.data"), "--forces", str(tmp_path / "contacts.local"),
                  "-o", str(tmp_path / "back.h5")]) == 0
-    assert "yes (tolerance" in capsys.readouterr().out.split("wrote")[-2]  # the back conversion's table
+    assert "in equilibrium" in capsys.readouterr().out.split("wrote")[-2]  # the back conversion's table
     a, b = (find_contacts(load(tmp_path / f)) for f in ("direct.h5", "back.h5"))  # sorted by (i, j)
     np.testing.assert_array_equal(a.i, b.i)
     np.testing.assert_array_equal(a.j, b.j)
