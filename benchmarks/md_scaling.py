@@ -23,7 +23,6 @@ import json
 import os
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -45,33 +44,9 @@ CONTROL = (4000, ("tile", 500, (2, 2, 2)))
 
 
 def tile(packing, reps):
-    """``packing`` repeated reps = (m_x, m_y, m_z) times along its cell vectors, with its
-    contact forces (springs) carried: contact (i, j, k) of copy c joins copy (c + k) mod m of
-    j through the image ⌊(c + k)/m⌋."""
-    from quasistatic.box import Box
-    from quasistatic.packing import ContactForces
-
-    p = packing.wrapped()
-    m = np.asarray(reps, dtype=np.int64)
-    s = p.box.fractional(p.positions)
-    copies = np.stack(np.meshgrid(*[np.arange(k) for k in m], indexing="ij"), -1).reshape(-1, 3)
-    h2 = p.box.matrix * m[None, :]
-    s2 = ((s[None, :, :] + copies[:, None, :]) / m).reshape(-1, 3)
-
-    def cid(c):
-        return (c[..., 0] * m[1] + c[..., 1]) * m[2] + c[..., 2]
-
-    cf = p.contact_forces
-    parts = []
-    for c in copies:
-        t = c[None, :] + cf.image
-        parts.append((cid(c) * p.n + cf.i, cid(np.mod(t, m)) * p.n + cf.j, np.floor_divide(t, m)))
-    cf2 = ContactForces(np.concatenate([a for a, _, _ in parts]), np.concatenate([b for _, b, _ in parts]),
-                        np.concatenate([k for _, _, k in parts]), np.tile(cf.normal_force, len(copies)),
-                        np.tile(cf.tangential_force, (len(copies), 1)))
-    meta = dict(p.metadata, tiled=[int(x) for x in m], tiled_from=p.n)
-    return replace(p, positions=s2 @ h2.T, radii=np.tile(p.radii, len(copies)), box=Box(h2), contact_forces=cf2,
-                   metadata=meta)
+    """``packing`` repeated reps = (m1, m2, m3) times along its cell vectors, contact forces
+    included: an exact equilibrium of the larger cell (quasistatic.Packing.tiled)."""
+    return packing.tiled(reps)
 
 
 def packing_path(n, recipe, seed=0) -> Path:

@@ -46,32 +46,9 @@ PERF = RESULTS / "md_triaxial_perf.jsonl"
 
 
 def tile(pack, reps):
-    """``pack`` repeated reps = (r1, r2, r3) times along the cell vectors, contact forces
-    included (an exact equilibrium of the larger cell)."""
-    from dataclasses import replace
-
-    from quasistatic import Box, ContactForces
-
-    p = pack.wrapped()
-    reps = np.asarray(reps, dtype=np.int64)
-    h = p.box.matrix
-    offs = np.array([(a, b, c) for a in range(reps[0]) for b in range(reps[1]) for c in range(reps[2])])
-
-    def index(o):
-        return (o[..., 0] * reps[1] + o[..., 1]) * reps[2] + o[..., 2]
-
-    pos = np.concatenate([p.positions + h @ o for o in offs])
-    cf = p.contact_forces
-    parts = []
-    for o in offs:
-        t = o + cf.image
-        tm = np.mod(t, reps)
-        parts.append((cf.i + p.n * index(o), cf.j + p.n * index(tm), (t - tm) // reps))
-    i, j, k = (np.concatenate(x) for x in zip(*parts))
-    forces = ContactForces(i, j, k, np.tile(cf.normal_force, len(offs)), np.tile(cf.tangential_force, (len(offs), 1)))
-    meta = dict(p.metadata, tiled=reps.tolist(), tiled_from_n=p.n)
-    return replace(p, positions=pos, radii=np.tile(p.radii, len(offs)), box=Box(h * reps[None, :]),
-                   contact_forces=forces, metadata=meta)
+    """``pack`` repeated reps = (m1, m2, m3) times along its cell vectors, contact forces
+    included: an exact equilibrium of the larger cell (quasistatic.Packing.tiled)."""
+    return pack.tiled(reps)
 
 
 def cmd_perf(args) -> int:

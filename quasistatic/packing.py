@@ -192,6 +192,47 @@ class Packing:
         """Centres and cell scaled by ``factor`` (radii unchanged), e.g. the 1.005 dilation of state C."""
         return self.deformed(np.eye(3) * float(factor))
 
+    def tiled(self, times) -> Packing:
+        """The packing repeated ``times`` = (m1, m2, m3) times along its cell vectors (a cell m_k
+        times longer along a_k), contact forces included: contact (i, j, image k) of copy c joins
+        copy (c + k) mod m of j through the image ⌊(c + k)/m⌋.  Still an exact equilibrium, with the
+        same stress and the same tangent moduli (the response of the copies is periodic), for size
+        studies and big-system timings.  Grain g of copy c is grain c·N + g, copies ordered
+        (c1, c2, c3) with c3 fastest; ``metadata`` records ``tiled`` and ``tiled_from_n``."""
+        from .resources import MAX_GRAINS, require_memory
+
+        try:
+            m = np.array([int(t) for t in np.atleast_1d(times)], dtype=np.int64)
+        except (TypeError, ValueError):
+            raise InputError(f"times: expected three positive integers, got {times!r}") from None
+        if m.shape != (3,) or np.any(m < 1) or np.any(np.asarray(np.atleast_1d(times), dtype=float) != m):
+            raise InputError(f"times: expected three positive integers, got {times!r}")
+        copies_n = int(np.prod(m))
+        n2 = self.n * copies_n
+        if n2 > MAX_GRAINS:
+            raise InputError(f"times {tuple(m.tolist())}: {n2} grains exceed the limit of {MAX_GRAINS:.0e}")
+        nc = len(self.contact_forces) if self.contact_forces is not None else 0
+        require_memory(n2 * 8 * 8 + nc * copies_n * 8 * 12, f"tiling {self.n} grains {tuple(m.tolist())} times")
+        p = self.wrapped()
+        copies = np.stack(np.meshgrid(*[np.arange(k) for k in m], indexing="ij"), -1).reshape(-1, 3)
+        h2 = p.box.matrix * m[None, :]
+        s = p.box.fractional(p.positions)
+        s2 = ((s[None, :, :] + copies[:, None, :]) / m).reshape(-1, 3)
+
+        def copy_id(c):
+            return (c[..., 0] * m[1] + c[..., 1]) * m[2] + c[..., 2]
+
+        cf = p.contact_forces
+        if cf is not None:
+            t = copies[:, None, :] + cf.image[None, :, :]  # (copies, nc, 3) image of j seen from each copy
+            i2 = (copy_id(copies)[:, None] * p.n + cf.i[None, :]).ravel()
+            j2 = (copy_id(np.mod(t, m)) * p.n + cf.j[None, :]).ravel()
+            cf = ContactForces(i2, j2, np.floor_divide(t, m).reshape(-1, 3), np.tile(cf.normal_force, copies_n),
+                               np.tile(cf.tangential_force, (copies_n, 1)))
+        meta = dict(p.metadata, tiled=[int(k) for k in m], tiled_from_n=p.n)
+        return replace(p, positions=s2 @ h2.T, radii=np.tile(p.radii, copies_n), box=Box(h2), contact_forces=cf,
+                       metadata=meta)
+
     def with_material(self, material: Material) -> Packing:
         return replace(self, material=material)
 

@@ -102,6 +102,11 @@ INVOCATIONS = {
                            (["convert", "{input}", "--index", "0", "-o", "{input}"], "multi.dump")]},
     "info": {"files": [(["info", "{file}"], ".h5"), (["info", "{file}"], ".xyz"), *reader(["info", "{dump}"])],
              "writes": []},
+    "tile": {"files": [(["tile", "{file}", "--times", "2", "-o", "{out}"], ".h5"),
+                       *reader(["tile", "{dump}", "--times", "2", "-o", "{out}"])],
+             "writes": [(["tile", "{input}", "--times", "2", "-o", "{input}"], "in.h5"),
+                        (["tile", str(DATA / "hm.dump"), "--times", "2", "-o", "{input}"], "notes.txt",
+                         "refusing to overwrite")]},
 }
 
 HOSTILE = ("missing", "empty", "binary", "truncated")

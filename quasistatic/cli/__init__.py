@@ -20,7 +20,7 @@ from ..errors import QuasistaticError
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = (
     "demo", "lattice", "prepare", "compress", "triaxial", "triaxial_report", "check_tangent", "moduli", "stability", "network",
-    "texture", "classify", "study", "report", "convert", "info",
+    "texture", "classify", "study", "report", "convert", "info", "tile",
 )
 
 
