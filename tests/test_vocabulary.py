@@ -381,7 +381,7 @@ def test_every_command_reading_a_packing_takes_the_reader_options_of_convert():
             "--forces-format", "--columns", "--force-on"} == reader
     readers = [name for name, p in sub.choices.items() if any(a.dest == "file" for a in p._actions)]
     assert set(readers) == {"compress", "triaxial", "check-tangent", "moduli", "stability", "network", "texture",
-                            "classify", "convert", "info"}
+                            "classify", "convert", "info", "tile"}
     for name in readers:
         assert reader <= options(sub.choices[name]), (name, sorted(reader - options(sub.choices[name])))
 
