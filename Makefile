@@ -11,7 +11,7 @@ STAMP   := $(VENV)/.installed
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PKGS := libsuitesparse-dev libopenblas0-pthread
 
-.PHONY: setup demo test validate docs clean system-packages
+.PHONY: setup demo test validate docs clean system-packages petsc
 
 setup: $(STAMP)
 
@@ -42,6 +42,23 @@ validate: setup
 docs: setup
 	$(BIN)/python docs/build_reference.py
 	$(BIN)/python docs/regenerate_outputs.py
+
+# The distributed solver (docs/scale.md): petsc4py has no wheel, so PETSc is built from source
+# against the system MPI and BLAS (about 45 min on 2 cores; not part of setup or CI).
+PETSC_VERSION ?= 3.26.2
+PETSC4PY_VERSION ?= 3.26.1
+PETSC_STAMP := $(VENV)/.petsc-installed
+petsc: $(PETSC_STAMP)
+
+$(PETSC_STAMP): | setup
+	@dpkg -s openmpi-bin libopenmpi-dev >/dev/null 2>&1 || \
+	  { $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq openmpi-bin libopenmpi-dev; }
+	$(BIN)/python -m pip install -q cython mpi4py
+	PETSC_CONFIGURE_OPTIONS="--with-fc=0 --with-x=0 --with-blaslapack-lib=-llapack\ -lblas" \
+	  nice -n 19 $(BIN)/python -m pip install -v petsc==$(PETSC_VERSION)
+	PETSC_DIR=$$($(BIN)/python -c 'import petsc; print(petsc.get_petsc_dir())') \
+	  nice -n 19 $(BIN)/python -m pip install --no-build-isolation -v petsc4py==$(PETSC4PY_VERSION)
+	@touch $(PETSC_STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
