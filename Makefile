@@ -9,7 +9,8 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-APT_PKGS := libsuitesparse-dev libopenblas0-pthread
+# lammps and openmpi-bin: prepare/compress --engine lammps [--ranks K] (docs/scale.md)
+APT_PKGS := libsuitesparse-dev libopenblas0-pthread lammps openmpi-bin
 
 .PHONY: setup demo test validate docs clean system-packages petsc
 

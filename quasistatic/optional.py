@@ -21,6 +21,9 @@ EXTRAS = {
     "meshio": ("formats", "VTK output"),
     "gsd": ("formats", "HOOMD-blue GSD files"),
     "tqdm": ("progress", "progress bars"),
+    "dask": ("distributed", "studies and reports on a Dask cluster (--workers, --scheduler)"),
+    "distributed": ("distributed", "studies and reports on a Dask cluster (--workers, --scheduler)"),
+    "petsc4py": ("petsc (make petsc)", "the distributed PETSc solver (--solver petsc)"),
 }
 
 
