@@ -27,6 +27,7 @@ tangential forces are carried.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,10 +141,29 @@ def _expansion(p: int) -> np.ndarray:
     return e
 
 
-def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: int) -> sp.csr_matrix:
-    """Sum the per-contact (2p, 2p) matrices into the global (n p, n p) CSR matrix."""
+def _block_asymmetry(uniq: np.ndarray, summed: np.ndarray, n: int, chunk: int = 200_000) -> float:
+    """‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F from the summed p×p blocks of K (keys I n + J, sorted).
+
+    The partner of block (I, J) in Kᵀ is block (J, I) transposed, found by a search in the
+    sorted keys: no transposed copy of K is made (at 1e6 grains K − Kᵀ alone is 3.7 GB).
+    A block without a partner (never made by the scatter, whose pattern is symmetric) counts
+    against a zero block."""
+    num = den = 0.0
+    for a in range(0, len(uniq), chunk):
+        keys, blocks = uniq[a:a + chunk], summed[a:a + chunk]
+        partner_key = (keys % n) * n + keys // n
+        at = np.minimum(np.searchsorted(uniq, partner_key), len(uniq) - 1)
+        partner = np.where((uniq[at] == partner_key)[:, None, None], summed[at].transpose(0, 2, 1), 0.0)
+        num += float(np.sum((blocks - partner) ** 2))
+        den += float(np.sum((blocks + partner) ** 2))
+    return math.sqrt(num / den) if den else 0.0
+
+
+def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: int) -> tuple[sp.csr_matrix, float]:
+    """Sum the per-contact (2p, 2p) matrices into the global (n p, n p) CSR matrix K; also
+    return K's asymmetry ‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F (:func:`_block_asymmetry`)."""
     if len(i) == 0:
-        return sp.csr_matrix((n * p, n * p))
+        return sp.csr_matrix((n * p, n * p)), 0.0
     blocks = kloc.reshape(-1, 2, p, 2, p).transpose(0, 1, 3, 2, 4).reshape(-1, p, p)  # ii, ij, ji, jj
     g = np.stack([i, j], 1)
     brow = np.repeat(g, 2, axis=1).ravel()
@@ -154,8 +174,9 @@ def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: in
     uniq, start = np.unique(key, return_index=True)
     summed = np.add.reduceat(blocks, start, axis=0)
     indptr = np.searchsorted(uniq // n, np.arange(n + 1)).astype(np.int32)
+    asymmetry = _block_asymmetry(uniq, summed, n)
     kb = sp.bsr_matrix((summed, (uniq % n).astype(np.int32), indptr), shape=(n * p, n * p))
-    return kb.tocsr()
+    return kb.tocsr(), asymmetry
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,17 +200,16 @@ class StiffnessSystem:
     prestress: bool
     stress: np.ndarray  # (3, 3) carried stress, Pa
     xi_scale: np.ndarray  # (6,) norm of the contact contributions to each column of Ξ
+    frobenius_asymmetry: float  # ‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F, see asymmetry()
 
     @property
     def ndof(self) -> int:
         return self.dofs_per_particle * self.n_particles
 
     def asymmetry(self) -> float:
-        """‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F: the size of the non-symmetric (tangential prestress) part."""
-        k = self.K
-        num = sp.linalg.norm(k - k.T)
-        den = sp.linalg.norm(k + k.T)
-        return float(num / den) if den else 0.0
+        """‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F: the size of the non-symmetric (tangential prestress) part
+        (computed by the assembly from K's blocks, without a transposed copy of K)."""
+        return self.frobenius_asymmetry
 
 
 def assemble(
@@ -241,7 +261,7 @@ def assemble(
     kloc = -(e.T @ jac @ e)  # (nc, 2p, 2p)
     local = np.arange(2 * p)
     dof = np.where(local < p, contacts.i[:, None] * p + local, contacts.j[:, None] * p + local - p)  # (nc, 2p)
-    k = _block_scatter(kloc, contacts.i, contacts.j, n, p)
+    k, asymmetry = _block_scatter(kloc, contacts.i, contacts.j, n, p)
 
     # strain coupling Ξ = −Σ Eᵀ J S, S = [L; 0; 0]
     lop = strain_operator(contacts.branch)  # (nc, 3, 6)
@@ -269,7 +289,7 @@ def assemble(
     sigma = contact_stress(contacts, volume) if nc else np.zeros((3, 3))
     if prestress:
         vc_aff += volume * np.outer(voigt(sigma), [1, 1, 1, 0, 0, 0])
-    return StiffnessSystem(k, xi, d, vc_aff / volume, p, n, volume, prestress, sigma, xi_scale)
+    return StiffnessSystem(k, xi, d, vc_aff / volume, p, n, volume, prestress, sigma, xi_scale, asymmetry)
 
 
 def stiffness_matrix(packing: Packing, contacts: Contacts | None = None, **kwargs) -> sp.csr_matrix:

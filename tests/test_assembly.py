@@ -142,3 +142,19 @@ def test_two_contact_grain_spin_is_removed_exactly():
         mode[3:] /= p2.radii[gg]
         x[6 * gg: 6 * gg + 6] = mode
         assert np.abs(k @ x).max() <= 1e-10 * np.abs(k).max()
+
+
+@pytest.mark.parametrize("tangential", [0.0, 1.0])
+def test_asymmetry_from_blocks_equals_the_dense_formula(tangential):
+    """K's asymmetry is computed from its blocks without a transposed copy: it must equal
+    ‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F of the dense matrix (to rounding: both are sums of squares of the
+    same ~1e4 terms, 1e-12 relative is loose), and vanish to rounding without tangential force."""
+    p = disordered_fcc(seed=11, overlap=5e-3, noise=2e-4, poly=2e-4, tangential=tangential)
+    s = assemble(p, q.find_contacts(p))
+    k = s.K.toarray()
+    dense = np.linalg.norm(k - k.T) / np.linalg.norm(k + k.T)
+    if tangential:
+        assert dense > 1e-6
+        assert s.asymmetry() == pytest.approx(dense, rel=1e-12)
+    else:
+        assert s.asymmetry() <= 1e-15 and dense <= 1e-15
