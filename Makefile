@@ -55,7 +55,7 @@ $(PETSC_STAMP): | setup
 	@dpkg -s openmpi-bin libopenmpi-dev >/dev/null 2>&1 || \
 	  { $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq openmpi-bin libopenmpi-dev; }
 	$(BIN)/python -m pip install -q cython mpi4py
-	PETSC_CONFIGURE_OPTIONS="--with-fc=0 --with-x=0 --with-blaslapack-lib=-llapack\ -lblas" \
+	PETSC_CONFIGURE_OPTIONS="--with-fc=0 --with-x=0 --with-cuda=0 --with-hip=0 COPTFLAGS=-O2 CXXOPTFLAGS=-O2" \
 	  nice -n 19 $(BIN)/python -m pip install -v petsc==$(PETSC_VERSION)
 	PETSC_DIR=$$($(BIN)/python -c 'import petsc; print(petsc.get_petsc_dir())') \
 	  nice -n 19 $(BIN)/python -m pip install --no-build-isolation -v petsc4py==$(PETSC4PY_VERSION)

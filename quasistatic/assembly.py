@@ -141,8 +141,10 @@ def _expansion(p: int) -> np.ndarray:
     return e
 
 
-def _block_asymmetry(uniq: np.ndarray, summed: np.ndarray, n: int, chunk: int = 200_000) -> float:
-    """‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F from the summed p×p blocks of K (keys I n + J, sorted).
+def _block_asymmetry(uniq: np.ndarray, summed: np.ndarray, n: int, rows: np.ndarray | None = None,
+                     chunk: int = 200_000) -> tuple[float, float]:
+    """(‖K − Kᵀ‖_F², ‖K + Kᵀ‖_F²) from the summed p×p blocks of K (keys I n + J, sorted),
+    over the block rows of the grains ``rows`` ((n,) bool; default all).
 
     The partner of block (I, J) in Kᵀ is block (J, I) transposed, found by a search in the
     sorted keys: no transposed copy of K is made (at 1e6 grains K − Kᵀ alone is 3.7 GB).
@@ -154,16 +156,18 @@ def _block_asymmetry(uniq: np.ndarray, summed: np.ndarray, n: int, chunk: int = 
         partner_key = (keys % n) * n + keys // n
         at = np.minimum(np.searchsorted(uniq, partner_key), len(uniq) - 1)
         partner = np.where((uniq[at] == partner_key)[:, None, None], summed[at].transpose(0, 2, 1), 0.0)
-        num += float(np.sum((blocks - partner) ** 2))
-        den += float(np.sum((blocks + partner) ** 2))
-    return math.sqrt(num / den) if den else 0.0
+        w = 1.0 if rows is None else rows[keys // n][:, None, None]
+        num += float(np.sum(w * (blocks - partner) ** 2))
+        den += float(np.sum(w * (blocks + partner) ** 2))
+    return num, den
 
 
-def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: int) -> tuple[sp.csr_matrix, float]:
+def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: int,
+                   rows: np.ndarray | None = None) -> tuple[sp.csr_matrix, tuple[float, float]]:
     """Sum the per-contact (2p, 2p) matrices into the global (n p, n p) CSR matrix K; also
-    return K's asymmetry ‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F (:func:`_block_asymmetry`)."""
+    return the sums of K's asymmetry over the block rows ``rows`` (:func:`_block_asymmetry`)."""
     if len(i) == 0:
-        return sp.csr_matrix((n * p, n * p)), 0.0
+        return sp.csr_matrix((n * p, n * p)), (0.0, 0.0)
     blocks = kloc.reshape(-1, 2, p, 2, p).transpose(0, 1, 3, 2, 4).reshape(-1, p, p)  # ii, ij, ji, jj
     g = np.stack([i, j], 1)
     brow = np.repeat(g, 2, axis=1).ravel()
@@ -174,7 +178,7 @@ def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: in
     uniq, start = np.unique(key, return_index=True)
     summed = np.add.reduceat(blocks, start, axis=0)
     indptr = np.searchsorted(uniq // n, np.arange(n + 1)).astype(np.int32)
-    asymmetry = _block_asymmetry(uniq, summed, n)
+    asymmetry = _block_asymmetry(uniq, summed, n, rows)
     kb = sp.bsr_matrix((summed, (uniq % n).astype(np.int32), indptr), shape=(n * p, n * p))
     return kb.tocsr(), asymmetry
 
@@ -200,7 +204,7 @@ class StiffnessSystem:
     prestress: bool
     stress: np.ndarray  # (3, 3) carried stress, Pa
     xi_scale: np.ndarray  # (6,) norm of the contact contributions to each column of Ξ
-    frobenius_asymmetry: float  # ‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F, see asymmetry()
+    asymmetry_sums: tuple  # (‖K − Kᵀ‖_F², ‖K + Kᵀ‖_F²) over the owned rows, see asymmetry()
 
     @property
     def ndof(self) -> int:
@@ -209,7 +213,8 @@ class StiffnessSystem:
     def asymmetry(self) -> float:
         """‖K − Kᵀ‖_F / ‖K + Kᵀ‖_F: the size of the non-symmetric (tangential prestress) part
         (computed by the assembly from K's blocks, without a transposed copy of K)."""
-        return self.frobenius_asymmetry
+        num, den = self.asymmetry_sums
+        return math.sqrt(num / den) if den else 0.0
 
 
 def assemble(
@@ -221,6 +226,7 @@ def assemble(
     sliding: str = "elastic",
     rotations: bool | None = None,
     rattlers: np.ndarray | None = None,
+    owned: np.ndarray | None = None,
 ) -> StiffnessSystem:
     """Stiffness matrix, strain coupling and affine moduli of ``packing``.
 
@@ -231,6 +237,11 @@ def assemble(
     ``rattlers`` (N,) bool: the grains whose contacts are left out (default:
     :func:`quasistatic.backbone.rattlers` of ``contacts``); ``np.zeros(N, bool)`` assembles
     every contact given (e.g. to check single contacts' Jacobians by finite differences).
+    ``owned`` (N,) bool, for an assembly shared among processes (quasistatic.distributed):
+    the grains this process owns; each contact then counts its share (½ per owned end) in
+    C_aff, the carried stress and the asymmetry sums, so that their sums over processes are
+    the global ones, and the rows of K and Ξ and columns of D of the owned grains are exact
+    when every contact touching them is given.
     """
     law = packing.material.law if law is None else law
     contacts = find_contacts(packing, law) if contacts is None else contacts
@@ -261,7 +272,13 @@ def assemble(
     kloc = -(e.T @ jac @ e)  # (nc, 2p, 2p)
     local = np.arange(2 * p)
     dof = np.where(local < p, contacts.i[:, None] * p + local, contacts.j[:, None] * p + local - p)  # (nc, 2p)
-    k, asymmetry = _block_scatter(kloc, contacts.i, contacts.j, n, p)
+    share = None
+    if owned is not None:
+        owned = np.asarray(owned, dtype=bool)
+        if owned.shape != (n,):
+            raise InputError(f"owned: expected a boolean mask of shape ({n},), got {owned.shape}")
+        share = 0.5 * (owned[contacts.i].astype(float) + owned[contacts.j])  # (nc,)
+    k, asymmetry = _block_scatter(kloc, contacts.i, contacts.j, n, p, owned)
 
     # strain coupling Ξ = −Σ Eᵀ J S, S = [L; 0; 0]
     lop = strain_operator(contacts.branch)  # (nc, 3, 6)
@@ -285,8 +302,12 @@ def assemble(
     d = np.zeros((6, n * p))
     for r in range(6):
         d[r] = np.bincount(dof.ravel(), dloc[:, r, :].ravel(), minlength=n * p)
-    vc_aff = -np.sum(m[:, :, 0:3] @ lop, axis=0)
-    sigma = contact_stress(contacts, volume) if nc else np.zeros((3, 3))
+    if share is None:
+        vc_aff = -np.sum(m[:, :, 0:3] @ lop, axis=0)
+        sigma = contact_stress(contacts, volume) if nc else np.zeros((3, 3))
+    else:
+        vc_aff = -np.einsum("c,cij->ij", share, m[:, :, 0:3] @ lop)
+        sigma = (share[:, None] * contacts.force_vectors()).T @ contacts.branch / volume
     if prestress:
         vc_aff += volume * np.outer(voigt(sigma), [1, 1, 1, 0, 0, 0])
     return StiffnessSystem(k, xi, d, vc_aff / volume, p, n, volume, prestress, sigma, xi_scale, asymmetry)

@@ -236,7 +236,22 @@ def elastic_tensor(
     x = solver.solve(system.xi, system.xi_scale)  # (ndof, 6)
     c_na = system.stress_coupling @ x / system.volume
     timings["solve"] = time.perf_counter() - t0
-    c_aff = system.affine
+    info = {
+        "method": solver.factor.method, "ordering": solver.factor.ordering, "nnz_factor": solver.factor.nnz_factor,
+        "n_dof": int(system.ndof), "n_reduced": int(red.size), "refinement_iterations": int(solver.iterations),
+        "mechanism_shift": solver.shift, "relative_residual": solver.residual,
+        "pinned_grain": red.pinned, "two_contact_spins_removed": int(red.spin_modes.size),
+        "rotations": system.dofs_per_particle == 6, "sliding": st.sliding, "timings_s": timings,
+        **backend_versions(),
+    }
+    return elastic_result(st, system.affine, c_na, system.asymmetry() if st.prestress else 0.0, info)
+
+
+def elastic_result(st, c_aff: np.ndarray, c_na: np.ndarray, asymmetry: float, info: dict) -> ElasticResult:
+    """The ElasticResult of the StaticSystem ``st`` from C_aff and the non-affine part C_na
+    ((6, 6) Pa each), K's ``asymmetry`` and the solver's ``info`` (also used by
+    quasistatic.distributed, whose solve is spread over processes)."""
+    packing, contacts = st.packing, st.contacts
     c = c_aff + c_na
     b, g = isotropic_projection(c)
     br, gr = reuss_average(c)
@@ -249,22 +264,15 @@ def elastic_tensor(
         ratio = float(np.mean(back.normal_force / back.length) / np.mean(kn))
     else:
         ratio = 0.0
-    info = {
-        "method": solver.factor.method, "ordering": solver.factor.ordering, "nnz_factor": solver.factor.nnz_factor,
-        "n_dof": int(system.ndof), "n_reduced": int(red.size), "refinement_iterations": int(solver.iterations),
-        "mechanism_shift": solver.shift, "relative_residual": solver.residual,
-        "pinned_grain": red.pinned, "two_contact_spins_removed": int(red.spin_modes.size),
-        "rotations": system.dofs_per_particle == 6, "sliding": st.sliding, "timings_s": timings,
-        **backend_versions(),
-    }
     return ElasticResult(
         voigt=c, affine=c_aff, nonaffine=c_na, bulk_modulus=b, shear_modulus=g, bulk_reuss=br, shear_reuss=gr,
         bulk_affine=ba, shear_affine=ga, wave_speed_p=vp, wave_speed_s=vs, density=rho,
-        packing_fraction=packing.packing_fraction, pressure=float(np.trace(contact_stress(contacts, system.volume)) / 3.0),
+        packing_fraction=packing.packing_fraction,
+        pressure=float(np.trace(contact_stress(contacts, packing.box.volume)) / 3.0),
         coordination=2.0 * len(contacts) / packing.n,
         coordination_backbone=st.coordination_backbone, rattler_fraction=st.rattler_fraction,
         n_particles=packing.n, n_contacts=len(contacts), n_sliding=int(contacts.sliding.sum()),
-        prestress=st.prestress, prestress_ratio=ratio, asymmetry=system.asymmetry() if st.prestress else 0.0,
+        prestress=st.prestress, prestress_ratio=ratio, asymmetry=asymmetry,
         solver=info, n_backbone_contacts=len(back),
     )
 

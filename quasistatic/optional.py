@@ -13,7 +13,8 @@ import importlib
 
 from .errors import MissingDependencyError
 
-#: module → (pip extra, what needs it)
+#: module → (pip extra, what needs it); an extra that is a make target (PETSc: built from
+#: source, no wheel) is written "make <target>"
 EXTRAS = {
     "numba": ("md", "the MD engine (prepare, compress, triaxial, study, demo)"),
     "matplotlib": ("plots", "pictures"),
@@ -23,7 +24,8 @@ EXTRAS = {
     "tqdm": ("progress", "progress bars"),
     "dask": ("distributed", "studies and reports on a Dask cluster (--workers, --scheduler)"),
     "distributed": ("distributed", "studies and reports on a Dask cluster (--workers, --scheduler)"),
-    "petsc4py": ("petsc (make petsc)", "the distributed PETSc solver (--solver petsc)"),
+    "petsc4py": ("make petsc", "the distributed PETSc solver (--solver petsc)"),
+    "mpi4py": ("make petsc", "the distributed PETSc solver (--solver petsc)"),
 }
 
 
@@ -33,6 +35,6 @@ def require(module: str):
         return importlib.import_module(module)
     except ImportError as exc:
         extra, what = EXTRAS.get(module.split(".")[0], ("all", "this feature"))
+        how = extra if extra.startswith("make ") else f"pip install 'quasistatic[{extra}]'"
         raise MissingDependencyError(
-            f"{what} needs the package {module.split('.')[0]} ({exc}); install it with: "
-            f"pip install 'quasistatic[{extra}]'") from None
+            f"{what} needs the package {module.split('.')[0]} ({exc}); install it with: {how}") from None

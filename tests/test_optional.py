@@ -26,6 +26,7 @@ def test_require_names_the_extra(monkeypatch):
     ("networkx", ["network", "{f}"]),
     ("matplotlib", ["texture", "{f}", "--plot", "{d}/t.png"]),
     ("numba", ["prepare", "--state", "D", "--n", "20", "-o", "{d}/p.h5"]),
+    ("petsc4py", ["moduli", "{f}", "--solver", "petsc"]),
 ])
 def test_a_command_without_its_dependency_says_which_extra(tmp_path, module, argv):
     from quasistatic.io import save
@@ -37,7 +38,8 @@ def test_a_command_without_its_dependency_says_which_extra(tmp_path, module, arg
     r = _run_without(module, f"from quasistatic.cli import main; sys.exit(main({args!r}))")
     assert r.returncode == 2, r.stderr
     extra = EXTRAS[module][0]
-    assert f"pip install 'quasistatic[{extra}]'" in r.stderr and "Traceback" not in r.stderr
+    how = extra if extra.startswith("make ") else f"pip install 'quasistatic[{extra}]'"
+    assert how in r.stderr and "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1
 
 

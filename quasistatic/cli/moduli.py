@@ -25,10 +25,11 @@ def add_parser(sub) -> None:
     add_packing_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_stiffness_options(p)
-    p.add_argument("--solver", choices=METHODS, default="auto",
+    p.add_argument("--solver", choices=(*METHODS, "petsc"), default="auto",
                    help=f"auto (default): CHOLMOD up to {AMG_ABOVE} reduced unknowns, multigrid CG above "
                         f"(block-Jacobi CG above {JACOBI_ABOVE} without pyamg); cholmod, splu (SciPy SuperLU), "
-                        "cg (best preconditioner available), cg-amg, cg-jacobi")
+                        "cg (best preconditioner available), cg-amg, cg-jacobi; petsc: PETSc CG/GMRES with GAMG "
+                        "over MPI processes (mpirun -n K quasistatic moduli FILE --solver petsc; make petsc)")
     add_option(p, "--cg-tolerance", former=("--tolerance",), dest="cg_tolerance", type=float,
                default=ITERATIVE_TOLERANCE, metavar="TOL",
                help=f"relative residual of the iterative (CG) solves (default {ITERATIVE_TOLERANCE:g}: "
@@ -56,7 +57,16 @@ def run(args) -> int:
         )
     if not 0.0 < args.cg_tolerance < 1.0:
         raise InputError(f"--cg-tolerance must lie in (0, 1), got {args.cg_tolerance:g}")
-    res = elastic_tensor(st, method=args.solver, ordering=args.ordering, tolerance=args.cg_tolerance)
+    if args.solver == "petsc":
+        from .. import distributed
+
+        if args.ordering != "default":
+            raise InputError(f"--ordering {args.ordering} orders a factorization: --solver petsc factorizes nothing")
+        res = distributed.elastic_tensor(st, tolerance=args.cg_tolerance)
+        if distributed.petsc_modules()[1].Get_rank() != 0:
+            return 0  # every process has the result; the first one reports it
+    else:
+        res = elastic_tensor(st, method=args.solver, ordering=args.ordering, tolerance=args.cg_tolerance)
     if args.json:
         d = res.to_dict()
         d["equilibrium"] = eq.to_dict()
