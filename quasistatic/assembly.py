@@ -36,7 +36,6 @@ import scipy.sparse as sp
 from .backbone import backbone_contacts
 from .backbone import rattlers as find_rattlers
 from .contacts import Contacts, find_contacts
-from .equilibrium import contact_stress
 from .errors import InputError
 from .laws import Law, is_frictionless, reduced_radius
 from .packing import Packing
@@ -162,25 +161,40 @@ def _block_asymmetry(uniq: np.ndarray, summed: np.ndarray, n: int, rows: np.ndar
     return num, den
 
 
-def _block_scatter(kloc: np.ndarray, i: np.ndarray, j: np.ndarray, n: int, p: int,
-                   rows: np.ndarray | None = None) -> tuple[sp.csr_matrix, tuple[float, float]]:
-    """Sum the per-contact (2p, 2p) matrices into the global (n p, n p) CSR matrix K; also
-    return the sums of K's asymmetry over the block rows ``rows`` (:func:`_block_asymmetry`)."""
-    if len(i) == 0:
-        return sp.csr_matrix((n * p, n * p)), (0.0, 0.0)
-    blocks = kloc.reshape(-1, 2, p, 2, p).transpose(0, 1, 3, 2, 4).reshape(-1, p, p)  # ii, ij, ji, jj
-    g = np.stack([i, j], 1)
-    brow = np.repeat(g, 2, axis=1).ravel()
-    bcol = np.tile(g, (1, 2)).ravel()
-    key = brow.astype(np.int64) * n + bcol
-    order = np.argsort(key, kind="stable")
-    key, blocks = key[order], blocks[order]
-    uniq, start = np.unique(key, return_index=True)
-    summed = np.add.reduceat(blocks, start, axis=0)
-    indptr = np.searchsorted(uniq // n, np.arange(n + 1)).astype(np.int32)
-    asymmetry = _block_asymmetry(uniq, summed, n, rows)
-    kb = sp.bsr_matrix((summed, (uniq % n).astype(np.int32), indptr), shape=(n * p, n * p))
-    return kb.tocsr(), asymmetry
+#: Contacts assembled at a time: bounds the per-contact temporaries (~3 kB each with rotations).
+ASSEMBLY_CHUNK = 100_000
+
+
+def _block_pattern(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(slots (nc, 4), keys (nb,)): the sorted block keys I n + J of K and, for each contact,
+    the slots of its four blocks ii, ij, ji, jj."""
+    gi, gj = i.astype(np.int64), j.astype(np.int64)
+    four = np.stack([gi * n + gi, gi * n + gj, gj * n + gi, gj * n + gj], axis=1)  # (nc, 4)
+    keys, inverse = np.unique(four.ravel(), return_inverse=True)
+    return inverse.reshape(-1, 4), keys
+
+
+def _add_blocks(blocks: np.ndarray, slots: np.ndarray, kloc: np.ndarray, p: int) -> None:
+    """Add the (m, 2p, 2p) contact matrices ``kloc`` into ``blocks`` (nb, p²) at ``slots`` (m, 4).
+
+    One sparse product sums the contributions that share a block (the diagonal blocks of a
+    grain receive one per contact): a C loop, no sort, memory of the chunk only."""
+    m = len(kloc)
+    if m == 0:
+        return
+    flat = kloc.reshape(m, 2, p, 2, p).transpose(0, 1, 3, 2, 4).reshape(4 * m, p * p)  # ii, ij, ji, jj
+    used, where = np.unique(slots.ravel(), return_inverse=True)
+    gather = sp.csr_matrix((np.ones(4 * m), (where.ravel(), np.arange(4 * m))), shape=(len(used), 4 * m))
+    blocks[used] += gather @ flat
+
+
+def _blocks_to_csr(keys: np.ndarray, blocks: np.ndarray, n: int, p: int) -> sp.csr_matrix:
+    """The (n p, n p) CSR matrix of the p×p ``blocks`` at sorted ``keys`` I n + J."""
+    if len(keys) == 0:
+        return sp.csr_matrix((n * p, n * p))
+    indptr = np.searchsorted(keys // n, np.arange(n + 1)).astype(np.int32)
+    kb = sp.bsr_matrix((blocks, (keys % n).astype(np.int32), indptr), shape=(n * p, n * p))
+    return kb.tocsr()
 
 
 @dataclass(frozen=True, eq=False)
@@ -259,55 +273,69 @@ def assemble(
     if frictionless and np.any(contacts.tangential_force):
         contacts = Contacts(**{**{f: getattr(contacts, f) for f in contacts.__dataclass_fields__},
                               "tangential_force": np.zeros((len(contacts), 3))})
-    kn, kt = contact_stiffnesses(packing, contacts, law, sliding)
-    jac = contact_jacobians(packing, contacts, kn, kt, prestress)
     p = 6 if rotations else 3
-    if p == 3:
-        jac = jac[:, 0:3, 0:3]
     e = _expansion(p)
     n, nc, volume = packing.n, len(contacts), packing.box.volume
-
-    # K = −Σ Eᵀ J E, scattered into grain-major DOFs as p×p blocks (ii, ij, ji, jj) of a
-    # block-sparse matrix: 4 int32 block indices per contact instead of (2p)² int64 pairs
-    kloc = -(e.T @ jac @ e)  # (nc, 2p, 2p)
-    local = np.arange(2 * p)
-    dof = np.where(local < p, contacts.i[:, None] * p + local, contacts.j[:, None] * p + local - p)  # (nc, 2p)
     share = None
     if owned is not None:
         owned = np.asarray(owned, dtype=bool)
         if owned.shape != (n,):
             raise InputError(f"owned: expected a boolean mask of shape ({n},), got {owned.shape}")
         share = 0.5 * (owned[contacts.i].astype(float) + owned[contacts.j])  # (nc,)
-    k, asymmetry = _block_scatter(kloc, contacts.i, contacts.j, n, p, owned)
 
-    # strain coupling Ξ = −Σ Eᵀ J S, S = [L; 0; 0]
-    lop = strain_operator(contacts.branch)  # (nc, 3, 6)
-    js = jac[:, :, 0:3] @ lop  # (nc, m, 6)
-    xloc = -(e.T @ js)  # (nc, 2p, 6)
-    xi_scale = np.sqrt(np.sum(xloc**2, axis=(0, 1)))  # (6,) size of the contributions before they cancel
+    # K = −Σ Eᵀ J E as p×p blocks (ii, ij, ji, jj) of a block-sparse matrix: the block
+    # pattern first (from i, j alone), then the contacts in chunks, so the per-contact
+    # (2p, 2p) matrices of all contacts never exist at once (3.5 GB at 3e6 contacts)
+    slots, keys = _block_pattern(contacts.i, contacts.j, n)
+    blocks = np.zeros((len(keys), p * p))
     xi = np.zeros((n * p, 6))
-    for c in range(6):
-        xi[:, c] = np.bincount(dof.ravel(), xloc[:, :, c].ravel(), minlength=n * p)
-
-    # stress increment V dσ = Σ M y, y = (Δl, θ_i, θ_j):  (J_f y) ⊗ l + f ⊗ Δl
-    jf = jac[:, 0:3, :]  # (nc, 3, m)
-    mfull = jf[:, :, None, :] * contacts.branch[:, None, :, None]  # (nc, a, b, k)
-    if prestress:
-        f = contacts.force_vectors()
-        for b in range(3):
-            mfull[:, :, b, b] += f
-    mfull = 0.5 * (mfull + np.swapaxes(mfull, 1, 2))
-    m = np.stack([mfull[:, a, b, :] for a, b in VOIGT_PAIRS], axis=1)  # (nc, 6, m)
-    dloc = m @ e  # (nc, 6, 2p)
     d = np.zeros((6, n * p))
-    for r in range(6):
-        d[r] = np.bincount(dof.ravel(), dloc[:, r, :].ravel(), minlength=n * p)
-    if share is None:
-        vc_aff = -np.sum(m[:, :, 0:3] @ lop, axis=0)
-        sigma = contact_stress(contacts, volume) if nc else np.zeros((3, 3))
-    else:
-        vc_aff = -np.einsum("c,cij->ij", share, m[:, :, 0:3] @ lop)
-        sigma = (share[:, None] * contacts.force_vectors()).T @ contacts.branch / volume
+    xi_scale_sq = np.zeros(6)
+    vc_aff = np.zeros((6, 6))
+    force_branch = np.zeros((3, 3))  # Σ (share ×) f ⊗ l
+    for a in range(0, nc, ASSEMBLY_CHUNK):
+        part = slice(a, min(a + ASSEMBLY_CHUNK, nc))
+        c = contacts.subset(part)
+        w = None if share is None else share[part]
+        kn, kt = contact_stiffnesses(packing, c, law, sliding)
+        jac = contact_jacobians(packing, c, kn, kt, prestress)
+        if p == 3:
+            jac = jac[:, 0:3, 0:3]
+        kloc = -(e.T @ jac @ e)  # (m, 2p, 2p)
+        _add_blocks(blocks, slots[part], kloc, p)
+        local = np.arange(2 * p)
+        dof = np.where(local < p, c.i[:, None] * p + local, c.j[:, None] * p + local - p)  # (m, 2p)
+
+        # strain coupling Ξ = −Σ Eᵀ J S, S = [L; 0; 0]
+        lop = strain_operator(c.branch)  # (m, 3, 6)
+        xloc = -(e.T @ (jac[:, :, 0:3] @ lop))  # (m, 2p, 6)
+        xi_scale_sq += np.sum(xloc**2, axis=(0, 1))  # size of the contributions before they cancel
+        for col in range(6):
+            xi[:, col] += np.bincount(dof.ravel(), xloc[:, :, col].ravel(), minlength=n * p)
+
+        # stress increment V dσ = Σ M y, y = (Δl, θ_i, θ_j):  (J_f y) ⊗ l + f ⊗ Δl
+        jf = jac[:, 0:3, :]  # (m, 3, mdof)
+        mfull = jf[:, :, None, :] * c.branch[:, None, :, None]  # (m, a, b, k)
+        f = c.force_vectors()
+        if prestress:
+            for b in range(3):
+                mfull[:, :, b, b] += f
+        mfull = 0.5 * (mfull + np.swapaxes(mfull, 1, 2))
+        mv = np.stack([mfull[:, a_, b_, :] for a_, b_ in VOIGT_PAIRS], axis=1)  # (m, 6, mdof)
+        dloc = mv @ e  # (m, 6, 2p)
+        for r in range(6):
+            d[r] += np.bincount(dof.ravel(), dloc[:, r, :].ravel(), minlength=n * p)
+        caff = mv[:, :, 0:3] @ lop  # (m, 6, 6)
+        if w is None:
+            vc_aff -= caff.sum(axis=0)
+            force_branch += f.T @ c.branch
+        else:
+            vc_aff -= np.einsum("c,cij->ij", w, caff)
+            force_branch += (w[:, None] * f).T @ c.branch
+    xi_scale = np.sqrt(xi_scale_sq)
+    asymmetry = _block_asymmetry(keys, blocks.reshape(-1, p, p), n, owned)
+    k = _blocks_to_csr(keys, blocks.reshape(-1, p, p), n, p)
+    sigma = force_branch / volume  # Love–Weber stress of the contacts (their shares), Pa
     if prestress:
         vc_aff += volume * np.outer(voigt(sigma), [1, 1, 1, 0, 0, 0])
     return StiffnessSystem(k, xi, d, vc_aff / volume, p, n, volume, prestress, sigma, xi_scale, asymmetry)

@@ -367,6 +367,10 @@ AMG_WEIGHTING = "local"
 #: interval, so the estimate must not fall short of λmax.
 AMG_LANCZOS_STEPS = 12
 AMG_SAFETY = 1.1
+#: D⁻¹A is stored (one product per smoothing step instead of two) up to this many entries;
+#: above it (a million grains: 2.3e8 entries, 2.8 GB) it is applied as D⁻¹(A x), whose
+#: block-diagonal D⁻¹ costs a fraction of A's product, and the copy of A is not made.
+AMG_STORED_DA_MAX_NNZ = 100_000_000
 
 
 def _dot(u: np.ndarray, v: np.ndarray) -> float:
@@ -415,8 +419,11 @@ class _Level:
     p: sp.csr_matrix  # prolongation from the next coarser level
     r: sp.csr_matrix  # restriction to it (Pᵀ)
     dinv: sp.csr_matrix  # inverse diagonal blocks D⁻¹
-    da: sp.csr_matrix  # D⁻¹A (the blocks are inside A's block pattern: same nnz as A)
+    da: sp.csr_matrix | None  # D⁻¹A (inside A's block pattern: same nnz as A); None: applied as D⁻¹(A x)
     lmax: float  # upper end of the smoothed spectrum of D⁻¹A
+
+    def apply_da(self, x: np.ndarray) -> np.ndarray:
+        return self.da @ x if self.da is not None else self.dinv @ (self.a @ x)
 
 
 class Multigrid:
@@ -442,7 +449,8 @@ class Multigrid:
     @property
     def nnz(self) -> int:
         """Stored entries of the hierarchy (operators, transfers, smoother blocks, coarse inverse)."""
-        n = sum(lv.a.nnz + lv.p.nnz + lv.r.nnz + lv.dinv.nnz + lv.da.nnz for lv in self.levels)
+        n = sum(lv.a.nnz + lv.p.nnz + lv.r.nnz + lv.dinv.nnz + (lv.da.nnz if lv.da is not None else 0)
+                for lv in self.levels)
         return int(n + self.coarse.size)
 
     def _smooth(self, lv: _Level, zb: np.ndarray, x: np.ndarray | None) -> np.ndarray:
@@ -451,11 +459,11 @@ class Multigrid:
         theta, delta = 0.5 * (lv.lmax + lo), 0.5 * (lv.lmax - lo)
         sigma = theta / delta
         rho = 1.0 / sigma
-        z = zb if x is None else zb - lv.da @ x
+        z = zb if x is None else zb - lv.apply_da(x)
         d = z / theta
         x = d.copy() if x is None else x + d
         for _ in range(1, self.degree):
-            z = z - lv.da @ d
+            z = z - lv.apply_da(d)
             rho_new = 1.0 / (2.0 * sigma - rho)
             d = (rho_new * rho) * d + (2.0 * rho_new / delta) * z
             rho = rho_new
@@ -516,7 +524,8 @@ def _build(a: sp.csr_matrix, transfers: list, groups, m: int, degree: int, ratio
         # coarse unknowns come in runs of m per aggregate (one per near-null vector)
         g = groups if (k == 0 and groups is not None) else np.arange(ak.shape[0]) // m
         dinv = block_jacobi(ak, g)
-        levels.append(_Level(ak, p, r, dinv, (dinv @ ak).tocsr(), AMG_SAFETY * _lambda_max(ak, dinv)))
+        da = (dinv @ ak).tocsr() if ak.nnz <= AMG_STORED_DA_MAX_NNZ else None
+        levels.append(_Level(ak, p, r, dinv, da, AMG_SAFETY * _lambda_max(ak, dinv)))
         ak = sp.csr_matrix(coarse_operators[k]) if coarse_operators is not None else (r @ ak @ p).tocsr()
     ac = ak.toarray()
     try:

@@ -276,8 +276,23 @@ def _lowest_pairs(a: sp.csr_matrix, u: np.ndarray, n_active: int, k: int, sigma:
     op = spla.LinearOperator((n, n), matvec=opinv, dtype=float)
     mop = spla.LinearOperator((n, n), matvec=metric, dtype=float)
     v0 = np.random.default_rng(rng_seed).standard_normal(n)
-    w, v = spla.eigsh(a, k=k, M=mop, sigma=sigma, which="LM", OPinv=op, v0=v0, tol=1e-12,
-                      ncv=min(n - 1, max(2 * k + 1, 20)), maxiter=5000)
+    ncv = min(n - 1, max(2 * k + 1, 20))
+    while True:
+        try:
+            w, v = spla.eigsh(a, k=k, M=mop, sigma=sigma, which="LM", OPinv=op, v0=v0, tol=1e-12,
+                              ncv=ncv, maxiter=5000)
+            break
+        except spla.ArpackNoConvergence:
+            # a degenerate cluster wider than the Krylov space (the floppy modes of a lattice,
+            # many times k) stalls Lanczos: a wider space resolves it, dense as a last resort
+            if ncv < n - 1:
+                ncv = min(n - 1, 4 * ncv)
+                continue
+            from .resources import require_memory
+
+            require_memory(5 * 8.0 * n * n, f"the dense eigensolution of a {n}-unknown matrix")
+            w, v = sla.eigh(a.toarray(), _metric_dense(u, n_active))
+            return w[:k], v[:, :k], "dense"
     order = np.argsort(w)
     return w[order], v[:, order], "eigsh"
 

@@ -166,6 +166,17 @@ def test_multigrid_is_a_symmetric_positive_block_operator():
     assert np.linalg.eigvalsh(0.5 * (gram + gram.T))[0] > 0
     # rebuilt on the same matrix: the same operator
     assert np.allclose(linalg.rebuild(m, ks) @ u, mu, rtol=0, atol=1e-12 * np.abs(mu).max())
+    # D⁻¹A applied as two products (the memory-saving path of very large matrices): the same
+    # operator to rounding
+    assert all(lv.da is not None for lv in m.levels)
+    original = linalg.AMG_STORED_DA_MAX_NNZ
+    try:
+        linalg.AMG_STORED_DA_MAX_NNZ = 0
+        lean = linalg.rebuild(m, ks)
+    finally:
+        linalg.AMG_STORED_DA_MAX_NNZ = original
+    assert all(lv.da is None for lv in lean.levels) and lean.nnz < m.nnz
+    assert np.allclose(lean @ u, mu, rtol=0, atol=1e-12 * np.abs(mu).max())
 
 
 def test_cg_without_pyamg_falls_back_to_block_jacobi(monkeypatch):
