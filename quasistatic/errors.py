@@ -90,6 +90,12 @@ class OutputError(QuasistaticError, OSError):
     """
 
 
+class ClusterError(QuasistaticError, RuntimeError):
+    """A Dask cluster that cannot do the work: no scheduler answers at the address given, the
+    scheduler was lost mid-run, or a task killed its worker each time it ran.  The message
+    names the address or the task; the files written so far are kept (a rerun resumes)."""
+
+
 class MissingDependencyError(QuasistaticError, ImportError):
     """An optional dependency is not installed; the message names the pip extra that brings it."""
 

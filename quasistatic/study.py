@@ -7,6 +7,9 @@ with one packing per pressure, labelled by the target pressure (Pa).  MD checkpo
 kept in ``DIR/.checkpoints``, so a killed study resumes; finished files are skipped.  C
 of a seed continues from the frictionless assembly stored by A of the same seed.
 
+With ``workers`` or ``scheduler`` the jobs are tasks on Dask (:mod:`quasistatic.cluster`),
+the same files written by the workers.
+
 :func:`analyse` computes, for every packing of every file of a folder, Φ, z*, x0, B, G,
 V_P, V_S (:func:`quasistatic.elasticity.elastic_tensor` with its defaults, as
 ``quasistatic moduli``, under the names of its JSON: ``packing_fraction``,
@@ -54,11 +57,14 @@ def _say(msg: str, quiet: bool) -> None:
 
 # ============================================================================== running
 def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = False, md_progress: bool = False,
-              **prepare_options) -> list[Path]:
+              workers: int | None = None, scheduler: str | None = None, **prepare_options) -> list[Path]:
     """Prepare and compress every (state, seed); return the files written or found.
 
     ``seeds``: iterable of integer seeds; ``pressures``: increasing target pressures (Pa),
     the first is the preparation pressure.  Files already present are loaded, not recomputed.
+    ``workers`` (a Dask LocalCluster of that many processes) or ``scheduler`` (the address
+    of a running Dask scheduler): the jobs run there as tasks (quasistatic.cluster), writing
+    the same files; neither: one after the other in this process.
     """
     states = [str(s).strip().upper() for s in states]
     bad = [s for s in states if s not in STATES]
@@ -72,46 +78,63 @@ def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = Fal
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise InputError("seeds: give at least one seed")
+    on_cluster = workers is not None or scheduler is not None
+    if on_cluster:
+        from . import cluster
+
+        cluster.check_options(workers, scheduler)
     from .md import Progress  # imports numba: only here
 
     out = Path(out)
     ckdir = out / ".checkpoints"
-    ckdir.mkdir(parents=True, exist_ok=True)
     jobs = [(s, k) for s in states for k in seeds]
     files = []
-    md_progress = Progress(md_progress, lines=True)  # the MD status lines, on a terminal too
     progress.compile_notice(quiet=quiet)
-    with progress.bar(len(jobs), "study", unit="packing", quiet=quiet) as bar:
-        for j, (state, seed) in enumerate(jobs, 1):
-            bar.describe(f"study {state}_seed{seed}")
-            files.append(_study_job(out, ckdir, j, jobs, states, n, pressures, quiet, md_progress, prepare_options))
-            bar.update()
+    if on_cluster:
+        with cluster.connect(workers=workers, scheduler=scheduler, what="study", quiet=quiet) as client:
+            ckdir.mkdir(parents=True, exist_ok=True)  # once connected: a scheduler not found leaves no folder
+            files = cluster.run_calls(client, cluster.study_tasks(out, jobs, states, n, pressures, bool(md_progress),
+                                                                  prepare_options),
+                                      what="study", unit="packing", quiet=quiet)
+    else:
+        ckdir.mkdir(parents=True, exist_ok=True)
+        md_progress = Progress(md_progress, lines=True)  # the MD status lines, on a terminal too
+        with progress.bar(len(jobs), "study", unit="packing", quiet=quiet) as bar:
+            for j, (state, seed) in enumerate(jobs, 1):
+                bar.describe(f"study {state}_seed{seed}")
+                files.append(_study_job(out, ckdir, j, jobs, states, n, pressures, quiet, md_progress,
+                                        prepare_options))
+                bar.update()
     if ckdir.exists() and not any(ckdir.iterdir()):
         ckdir.rmdir()
     return files
 
 
 def _study_job(out: Path, ckdir: Path, j: int, jobs: list, states: list, n: int, pressures: list, quiet: bool,
-               md_progress, prepare_options: dict) -> Path:
-    """Job j (from 1) of :func:`run_study`: the file of its (state, seed), made or found."""
+               md_progress, prepare_options: dict, say=None) -> Path:
+    """Job j (from 1) of :func:`run_study`: the file of its (state, seed), made or found.
+    ``say``: where its progress lines go (default: stderr unless ``quiet``)."""
     from .md import compress_isotropic, prepare_state
 
+    if say is None:
+        def say(msg):
+            _say(msg, quiet)
     state, seed = jobs[j - 1]
     stem = f"{state}_seed{seed}"
     path = out / f"{stem}.h5"
     tag = f"study [{j}/{len(jobs)}] {stem}"
     if path.exists():
         load_series(path)  # a present file must be readable
-        _say(f"{tag}: {path} exists, skipped", quiet)
+        say(f"{tag}: {path} exists, skipped")
         return path
     first = ckdir / f"{stem}_prepared.h5"
     if first.exists():
         packing = load(first)
-        _say(f"{tag}: prepared packing loaded from {first}", quiet)
+        say(f"{tag}: prepared packing loaded from {first}")
     else:
         shared = _shared_assembly(out, state, seed, states)
         since = f", from the frictionless assembly in {shared}" if shared is not None and shared.exists() else ""
-        _say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa{since} ...", quiet)
+        say(f"{tag}: preparing {n} grains at {pressures[0]:g} Pa{since} ...")
         packing = prepare_state(state, n=n, pressure=pressures[0], seed=seed, progress=md_progress,
                                 checkpoint=ckdir / f"{stem}_prepare.ckpt", assembly=shared,
                                 **prepare_options)
@@ -119,13 +142,13 @@ def _study_job(out: Path, ckdir: Path, j: int, jobs: list, states: list, n: int,
         _drop_assembly(out, state, seed, states)
     series = [packing]
     if len(pressures) > 1:
-        _say(f"{tag}: compressing through {', '.join(f'{p:g}' for p in pressures[1:])} Pa ...", quiet)
+        say(f"{tag}: compressing through {', '.join(f'{p:g}' for p in pressures[1:])} Pa ...")
         series += compress_isotropic(packing, pressures[1:], progress=md_progress,
                                      checkpoint=ckdir / f"{stem}_compress.ckpt")
     save(path, series[0], series=series, labels=[f"{p:g}" for p in pressures])
     for p in ckdir.glob(f"{stem}_*"):
         p.unlink()
-    _say(f"{tag}: wrote {path}", quiet)
+    say(f"{tag}: wrote {path}")
     return path
 
 
@@ -235,26 +258,39 @@ def _read(path: Path):
     return packs, labels, version
 
 
-def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GRAINS) -> list[Sample]:
-    """Numbers of every ``*.h5`` file of ``folder`` (module docstring), sorted by state and seed."""
+def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GRAINS, workers: int | None = None,
+            scheduler: str | None = None) -> list[Sample]:
+    """Numbers of every ``*.h5`` file of ``folder`` (module docstring), sorted by state and seed.
+    ``workers`` or ``scheduler``: the files are analysed in parallel on Dask, as in
+    :func:`run_study`, with the same numbers."""
     folder = Path(folder)
+    if workers is not None or scheduler is not None:
+        from . import cluster
+
+        cluster.check_options(workers, scheduler)
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder")
     paths = sorted(folder.glob("*.h5"))
     if not paths:
         raise InputError(f"{folder}: no *.h5 files to report on")
     samples = []
-    with progress.bar(len(paths), "report", unit="file", quiet=quiet) as bar:
-        for path in paths:
-            bar.describe(f"report {path.name}")
-            samples.append(_analysed(path, quiet, stability_max))
-            bar.update()
+    if workers is not None or scheduler is not None:
+        with cluster.connect(workers=workers, scheduler=scheduler, what="report", quiet=quiet) as client:
+            samples = cluster.run_calls(client, cluster.report_tasks(paths, stability_max), what="report",
+                                        unit="file", quiet=quiet)
+    else:
+        with progress.bar(len(paths), "report", unit="file", quiet=quiet) as bar:
+            for path in paths:
+                bar.describe(f"report {path.name}")
+                samples.append(_analysed(path, quiet, stability_max))
+                bar.update()
     samples.sort(key=lambda s: (s.state, str(s.seed), s.path.name))
     return samples
 
 
-def _analysed(path: Path, quiet: bool, stability_max: int) -> Sample:
-    """The :class:`Sample` of one file of :func:`analyse`."""
+def _analysed(path: Path, quiet: bool, stability_max: int, say=None) -> Sample:
+    """The :class:`Sample` of one file of :func:`analyse`; ``say``: where its progress lines go
+    (default: stderr unless ``quiet``)."""
     from .classify import classify
     from .elasticity import elastic_tensor
     from .equilibrium import equilibrium_report
@@ -262,11 +298,14 @@ def _analysed(path: Path, quiet: bool, stability_max: int) -> Sample:
     from .static import static_system
     from .texture import texture
 
+    if say is None:
+        def say(msg):
+            _say(msg, quiet)
     packs, labels, version = _read(path)
     meta = dict(packs[0].metadata)
     s = Sample(path, str(meta.get("state", path.stem)), meta.get("seed"), packs[0].n, metadata=meta,
                library_version=version)
-    _say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains", quiet)
+    say(f"report: {path.name}: {len(packs)} packing(s) of {packs[0].n} grains")
     results, systems = [], []
     for k, (pk, label) in enumerate(zip(packs, labels)):
         st = static_system(pk)  # contacts, rattlers and K once per packing, for every question below
@@ -284,7 +323,7 @@ def _analysed(path: Path, quiet: bool, stability_max: int) -> Sample:
                    "coordination_backbone": st.coordination_backbone, "rattler_fraction": eq.rattler_fraction,
                    **dict.fromkeys(MODULI, math.nan),
                    "moduli_note": f"{type(exc).__name__}: {_first_sentence(exc)}"}
-            _say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})", quiet)
+            say(f"report: {path.name} [{k}]: no moduli ({row['moduli_note']})")
         target = float(label) if label not in (None, "") else float(pk.metadata.get("pressure_target", row["pressure"]))
         s.rows.append({"index": k, "pressure_target": target, **row, "n2": tex.n2, "n4": tex.n4,
                        "force_residual": eq.force_residual})
@@ -431,12 +470,14 @@ def _versions() -> dict:
     return v
 
 
-def write_report(folder, out=None, *, quiet: bool = True) -> Path:
+def write_report(folder, out=None, *, quiet: bool = True, workers: int | None = None,
+                 scheduler: str | None = None) -> Path:
     """Analyse ``folder`` and write the Markdown report (default ``folder/report.md``) with
-    its figures in ``<report stem>_figures/`` and all numbers in ``<report stem>.json``."""
+    its figures in ``<report stem>_figures/`` and all numbers in ``<report stem>.json``
+    (``workers``, ``scheduler``: the analysis on Dask, :func:`analyse`)."""
     folder = Path(folder)
     out = folder / "report.md" if out is None else Path(out)
-    samples = analyse(folder, quiet=quiet)
+    samples = analyse(folder, quiet=quiet, workers=workers, scheduler=scheduler)
     fit = fits(samples)
     figdir = out.parent / f"{out.stem}_figures"
     figs = plot_study(samples, fit, figdir)

@@ -53,6 +53,17 @@ def add_output_option(parser, *, former=(), **kwargs) -> None:
     add_option(parser, "-o", "--output", former=former, **kwargs)
 
 
+def add_cluster_options(parser, what: str) -> None:
+    """``--workers K`` and ``--scheduler ADDRESS``: where the tasks of ``what`` run (Dask,
+    quasistatic.cluster); neither: one after the other in this process."""
+    parser.add_argument("--workers", type=int, default=None, metavar="K",
+                        help=f"{what} on a Dask LocalCluster of K worker processes (one thread each) on this "
+                             "machine (extra distributed)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help=f"{what} on the running Dask scheduler at ADDRESS (e.g. tcp://host:8786; started "
+                             "with `dask scheduler`, its workers with `dask worker ADDRESS`)")
+
+
 def add_packing_arguments(parser, *, metavar: str = "FILE",
                           help: str = "packing file (quasistatic HDF5 or any format of docs/loaders.md)",
                           former_index: tuple = ()) -> None:

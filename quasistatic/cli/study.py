@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..errors import InputError
-from ._common import add_output_option, positive_list
+from ._common import add_cluster_options, add_output_option, positive_list
 
 
 def add_parser(sub) -> None:
@@ -18,14 +18,17 @@ def add_parser(sub) -> None:
                    help="increasing pressures in Pa, comma-separated; the first is the preparation pressure")
     add_output_option(p, former=("--out",), required=True, metavar="DIR", help="output folder")
     p.add_argument("--md-progress", action="store_true", help="also show the MD progress lines")
+    add_cluster_options(p, "the tasks (one per state and seed)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from ..cluster import check_options
     from ..io import guard_output, output_lock
     from ..study import run_study
 
+    check_options(args.workers, args.scheduler)
     if args.seeds < 1:
         raise InputError(f"--seeds: give at least 1, got {args.seeds}")
     guard_output(args.output, kind="folder", option="-o/--output")
@@ -33,6 +36,7 @@ def run(args) -> int:
         files = run_study(args.output, n=args.n, seeds=range(1, args.seeds + 1),
                           states=[s for s in args.states.split(",") if s.strip()],
                           pressures=positive_list(args.pressures, "--pressures", "(Pa)", increasing=True),
-                          quiet=args.quiet, md_progress=args.md_progress and not args.quiet)
+                          quiet=args.quiet, md_progress=args.md_progress and not args.quiet,
+                          workers=args.workers, scheduler=args.scheduler)
     print(f"{len(files)} file(s) in {args.output}/. Next: quasistatic report {args.output}")
     return 0
