@@ -15,6 +15,7 @@ command line's ``--help`` does not load it.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import os
 import time
@@ -63,6 +64,7 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, what: s
 
     distributed = require("distributed")
     with contextlib.ExitStack() as stack:
+        stack.enter_context(_quiet_logs())  # entered first, left last: after the client has closed
         if scheduler is not None:
             address = _probe(str(scheduler).strip())
             client = distributed.Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
@@ -80,8 +82,11 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, what: s
             where = f"a LocalCluster of {workers} worker process(es) at {client.scheduler.address}"
         info = client.scheduler_info(n_workers=-1) if _takes_n_workers(client) else client.scheduler_info()
         n = len(info.get("workers", {}))
-        dash = f"; dashboard {client.dashboard_link}" if "dashboard" in info.get("services", {}) else \
-            " (no dashboard: the package bokeh is not installed)"
+        dash = ""
+        if "dashboard" in info.get("services", {}):
+            dash = f"; dashboard {client.dashboard_link}"
+            if scheduler is None and importlib.util.find_spec("bokeh") is None:
+                dash += " (its pages need the package bokeh, not installed here)"
         progress.note(f"{what}: on {where}, {n} worker(s){dash}", quiet=quiet)
         if n == 0:
             progress.note(f"{what}: the scheduler has no worker yet: the tasks wait for one (`dask worker "
@@ -114,7 +119,7 @@ def _probe(address: str) -> str:
             return await r.identity()
 
     try:
-        who = asyncio.run(asyncio.wait_for(ask(), CONNECT_TIMEOUT))
+        who = asyncio.run(asyncio.wait_for(ask(), CONNECT_TIMEOUT + 1))  # the rpc's own timeout says more
     except (ValueError, TypeError) as exc:
         raise InputError(f"--scheduler {address}: not a scheduler address ({_first_line(exc)}); "
                          "give e.g. tcp://host:8786") from None
@@ -130,6 +135,21 @@ def _probe(address: str) -> str:
         raise ClusterError(f"--scheduler {address}: a Dask {kind}, not a scheduler, answers there; give the "
                            "scheduler's address")
     return address
+
+
+@contextlib.contextmanager
+def _quiet_logs():
+    """Dask's own log records in this process held back to CRITICAL: a lost scheduler is
+    told by our one error line, not by the client's reconnection tracebacks."""
+    names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    before = {n: logging.getLogger(n).level for n in names}
+    for n in names:
+        logging.getLogger(n).setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for n, level in before.items():
+            logging.getLogger(n).setLevel(level)
 
 
 def _takes_n_workers(client) -> bool:
@@ -228,6 +248,10 @@ def _cluster_error(exc: Exception, tag: str, address: str) -> Exception:
     if isinstance(exc, KilledWorker):
         return ClusterError(f"{tag}: the task killed its worker process each time it ran (out of memory?): "
                             f"{_first_line(exc)}; the files written so far are kept")
+    if isinstance(exc, RuntimeError) and "deserialization" in str(exc):
+        return ClusterError(f"{tag}: the Dask scheduler at {address} cannot read the task ({_first_line(exc)}): "
+                            "the scheduler and its workers need the environment of this client (quasistatic "
+                            "installed, the same versions)")
     if isinstance(exc, (OSError, TimeoutError)) and "connect" in str(exc).lower():
         return ClusterError(f"{tag}: lost the Dask scheduler at {address} ({_first_line(exc)}); the files written "
                             "so far are kept: run the same command again to resume")
