@@ -4,7 +4,7 @@ the set of modules imported, not by a time)."""
 import subprocess
 import sys
 
-HEAVY = ("scipy", "h5py", "numba", "matplotlib", "networkx", "pyamg", "sksparse")
+HEAVY = ("scipy", "h5py", "numba", "matplotlib", "networkx", "pyamg", "sksparse", "dask", "distributed")
 
 
 def _imported_after(code: str) -> set[str]:
