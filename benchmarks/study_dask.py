@@ -11,8 +11,10 @@ LocalCluster's worker processes), the 1-minute load average at start and end; fo
 run, the CPU seconds of each task as the worker measured it (its progress line).  Dask's
 CPU cost per task: (CPU of the Dask run's tree − CPU of the serial run's tree) / tasks, and
 the part outside the tasks (worker start-up and imports, nannies, scheduler, client):
-(CPU of the tree − Σ task CPU) / tasks.  The packings of the two runs are compared bit for
-bit.  Writes OUT.json (every run, the machine and versions) and OUT.md.
+(CPU of the tree − Σ task CPU) / tasks; and the CPU-bound ratio, the busiest worker's Σ task
+CPU over the serial CPU (what the wall ratio would be with the cores to ourselves).  The
+packings of the two runs are compared bit for bit.  Writes OUT.json (every run, the machine
+and versions) and OUT.md; ``--rewrite`` rewrites them from OUT.json.
 """
 
 from __future__ import annotations
@@ -105,7 +107,12 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--out", default=str(RESULTS / "study_dask"))
+    ap.add_argument("--rewrite", action="store_true", help="only rewrite OUT.md (and the pairs of OUT.json) from OUT.json")
     args = ap.parse_args(argv)
+    if args.rewrite:
+        out = Path(args.out)
+        write(json.loads(out.with_suffix(".json").read_text()), out)
+        return 0
     n_tasks = len(args.states.split(",")) * args.seeds
     runs, identical = [], []
     root = Path(tempfile.mkdtemp(prefix="study_dask_"))
@@ -123,38 +130,65 @@ def main(argv=None) -> int:
             identical.append(same_packings(folders[None], folders[args.workers]))
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    serial = [r for r in runs if r["mode"] == "serial"]
-    dask = [r for r in runs if r["mode"] != "serial"]
-    pairs = []
-    for s, d in zip(serial, dask):
-        task_cpu = sum(t["cpu_s"] for t in d["tasks"])
-        pairs.append({"wall_ratio": d["wall_s"] / s["wall_s"],
-                      "dask_cpu_per_task_s": (d["cpu_tree_s"] - s["cpu_tree_s"]) / n_tasks,
-                      "outside_tasks_cpu_per_task_s": (d["cpu_tree_s"] - task_cpu) / n_tasks,
-                      "task_cpu_sum_s": task_cpu, "tasks_seen": len(d["tasks"])})
     rec = {"study": {"n": args.n, "seeds": args.seeds, "states": args.states, "pressures": args.pressures,
-                     "tasks": n_tasks}, "workers": args.workers, "runs": runs, "pairs": pairs,
+                     "tasks": n_tasks}, "workers": args.workers, "runs": runs,
            "packings_identical": identical, "machine": platform.node(), "cpu": cpu_model(),
            "cores": os.cpu_count(), "platform": platform.platform(), "versions": versions()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    write(rec, out)
+    return 0
+
+
+def pairs_of(rec: dict) -> list[dict]:
+    """Per repeat: the wall ratio, Dask's CPU per task, and the CPU-bound ratio: the busiest
+    worker's Σ task CPU over the serial run's CPU (the wall ratio of a machine with nothing
+    else running, were wall time CPU time, without the start-up)."""
+    n_tasks = rec["study"]["tasks"]
+    out = []
+    for rep in sorted({r["repeat"] for r in rec["runs"]}):
+        s = next(r for r in rec["runs"] if r["repeat"] == rep and r["mode"] == "serial")
+        d = next(r for r in rec["runs"] if r["repeat"] == rep and r["mode"] != "serial")
+        task_cpu = sum(t["cpu_s"] for t in d["tasks"])
+        per_worker = {}
+        for t in d["tasks"]:
+            per_worker[t["worker"]] = per_worker.get(t["worker"], 0.0) + t["cpu_s"]
+        out.append({"repeat": rep, "wall_ratio": d["wall_s"] / s["wall_s"],
+                    "dask_cpu_per_task_s": (d["cpu_tree_s"] - s["cpu_tree_s"]) / n_tasks,
+                    "outside_tasks_cpu_per_task_s": (d["cpu_tree_s"] - task_cpu) / n_tasks,
+                    "task_cpu_sum_s": task_cpu, "tasks_seen": len(d["tasks"]),
+                    "busiest_worker_task_cpu_s": max(per_worker.values()),
+                    "cpu_bound_ratio": max(per_worker.values()) / s["cpu_tree_s"]})
+    return out
+
+
+def write(rec: dict, out: Path) -> None:
+    """OUT.json and OUT.md of a record (``--rewrite``: again from OUT.json)."""
+    rec["pairs"] = pairs = pairs_of(rec)
+    runs, identical, st = rec["runs"], rec["packings_identical"], rec["study"]
+    dask = [r for r in runs if r["mode"] != "serial"]
     out.with_suffix(".json").write_text(json.dumps(rec, indent=1))
     md = ["# The study serial and on Dask (benchmarks/study_dask.py)", "",
-          f"`quasistatic study --n {args.n} --seeds {args.seeds} --states {args.states} --pressures {args.pressures}`"
-          f" ({n_tasks} tasks: one per state × seed, each an MD preparation and its compression path), serial and "
-          f"with `--workers {args.workers}`, fresh processes and folders, alternating which goes first; "
-          f"{os.cpu_count()} cores ({cpu_model()}), {platform.platform()}.", "",
+          f"`quasistatic study --n {st['n']} --seeds {st['seeds']} --states {st['states']} --pressures "
+          f"{st['pressures']}` ({st['tasks']} tasks: one per state × seed, each an MD preparation and its compression "
+          f"path), serial and with `--workers {rec['workers']}`, fresh processes and folders, alternating which goes "
+          f"first; {rec['cores']} cores ({rec['cpu']}), {rec['platform']}.", "",
           "| repeat | run | wall (s) | CPU of the process tree (s) | load average (1 min) at start → end |",
           "|---:|---|---:|---:|---|"]
     for r in runs:
         md.append(f"| {r['repeat']} | {r['mode']} | {r['wall_s']:.1f} | {r['cpu_tree_s']:.1f} | "
                   f"{r['load_start'][0]:.2f} → {r['load_end'][0]:.2f} |")
     md += ["", "| repeat | wall ratio (Dask / serial) | Dask CPU per task (s): tree − serial tree | "
-           "CPU per task outside the tasks (s) | Σ task CPU (s) | packings bit-identical |", "|---:|---:|---:|---:|---:|---|"]
-    for k, p in enumerate(pairs):
-        md.append(f"| {k} | {p['wall_ratio']:.3f} | {p['dask_cpu_per_task_s']:.2f} | "
-                  f"{p['outside_tasks_cpu_per_task_s']:.2f} | {p['task_cpu_sum_s']:.1f} | {identical[k]} |")
-    md += ["", "Tasks of the Dask run(s) (CPU and wall seconds as the worker measured them):", "",
+           "CPU per task outside the tasks (s) | Σ task CPU (s) | busiest worker's Σ task CPU (s) | "
+           "CPU-bound ratio | packings bit-identical |", "|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for p in pairs:
+        md.append(f"| {p['repeat']} | {p['wall_ratio']:.3f} | {p['dask_cpu_per_task_s']:.2f} | "
+                  f"{p['outside_tasks_cpu_per_task_s']:.2f} | {p['task_cpu_sum_s']:.1f} | "
+                  f"{p['busiest_worker_task_cpu_s']:.1f} | {p['cpu_bound_ratio']:.3f} | {identical[p['repeat']]} |")
+    md += ["", "CPU-bound ratio: the busiest worker's Σ task CPU over the serial run's CPU, the wall ratio of a "
+           "machine with nothing else running, were wall time CPU time (start-up left out). With other jobs on "
+           "the cores (see the load average) the wall ratio measures the share of the cores each run got.", "",
+           "Tasks of the Dask run(s) (CPU and wall seconds as the worker measured them):", "",
            "| repeat | job | state | seed | worker | CPU (s) | wall (s) |", "|---:|---:|---|---:|---|---:|---:|"]
     for r in dask:
         for t in sorted(r["tasks"], key=lambda t: t["job"]):
@@ -163,7 +197,6 @@ def main(argv=None) -> int:
     md += ["", "Versions: " + ", ".join(f"{k} {v}" for k, v in rec["versions"].items()) + ".", ""]
     out.with_suffix(".md").write_text("\n".join(md), encoding="utf-8")
     print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
-    return 0
 
 
 if __name__ == "__main__":
