@@ -216,6 +216,9 @@ def run_calls(client, calls: list, *, what: str, unit: str, quiet: bool = False)
     index = {f.key: k for k, f in enumerate(futures)}
     values: list = [None] * len(calls)
     address = client.scheduler.address
+    waiting = sum(after is not None for *_, after in calls)
+    progress.note(f"{what}: {len(calls)} task(s) submitted" + (f", {waiting} of them waiting for another one"
+                                                                if waiting else ""), quiet=quiet)
     with progress.bar(len(calls), what, unit=unit, quiet=quiet) as bar:
         for fut in as_completed(futures, loop=client.loop):
             k = index[fut.key]
@@ -259,8 +262,11 @@ def _cluster_error(exc: Exception, tag: str, address: str) -> Exception:
 
 
 def study_tasks(out: Path, jobs: list, states: list, n: int, pressures: list, md_progress: bool,
-                prepare_options: dict) -> list:
-    """The calls of :func:`run_calls` for the jobs of a study, in the order of the serial run.
+                prepare_options: dict, *, absolute: bool = False) -> list:
+    """The calls of :func:`run_calls` for the jobs of a study, in the order of the serial run
+    (``absolute``: the folder made absolute, for workers that do not share the client's
+    working directory; a LocalCluster's do, and keep the folder as given, as in the files
+    of a serial run).
 
     A and C of one seed share the frictionless assembly, which the first of the two in the
     job order makes and the second continues from (study._shared_assembly): the second
@@ -274,6 +280,7 @@ def study_tasks(out: Path, jobs: list, states: list, n: int, pressures: list, md
     from .study import _PARTNER
 
     where = {job: k for k, job in enumerate(jobs)}
+    out = Path(out).resolve() if absolute else Path(out)
     calls = []
     for j, (state, seed) in enumerate(jobs, 1):
         partner = where.get((_PARTNER.get(state), seed))
@@ -300,10 +307,11 @@ def _study_task(out: str, j: int, jobs: list, states: list, n: int, pressures: l
                           Progress(md_progress, lines=True), prepare_options, say=say)
 
 
-def report_tasks(paths: list, stability_max: int) -> list:
-    """The calls of :func:`run_calls` for :func:`quasistatic.study.analyse`: one per file."""
-    return [(f"report [{k}/{len(paths)}] {p.name}", _report_task, (str(p), stability_max), None)
-            for k, p in enumerate(paths, 1)]
+def report_tasks(paths: list, stability_max: int, *, absolute: bool = False) -> list:
+    """The calls of :func:`run_calls` for :func:`quasistatic.study.analyse`: one per file
+    (``absolute``: as for :func:`study_tasks`)."""
+    return [(f"report [{k}/{len(paths)}] {p.name}", _report_task,
+             (str(Path(p).resolve() if absolute else p), stability_max), None) for k, p in enumerate(paths, 1)]
 
 
 def _report_task(path: str, stability_max: int, say):

@@ -93,9 +93,10 @@ def run_study(out, *, n: int, seeds, states=STATES, pressures, quiet: bool = Fal
     if on_cluster:
         with cluster.connect(workers=workers, scheduler=scheduler, what="study", quiet=quiet) as client:
             ckdir.mkdir(parents=True, exist_ok=True)  # once connected: a scheduler not found leaves no folder
-            files = cluster.run_calls(client, cluster.study_tasks(out, jobs, states, n, pressures, bool(md_progress),
-                                                                  prepare_options),
-                                      what="study", unit="packing", quiet=quiet)
+            calls = cluster.study_tasks(out, jobs, states, n, pressures, bool(md_progress), prepare_options,
+                                        absolute=scheduler is not None)
+            files = [Path(out) / Path(f).name for f in
+                     cluster.run_calls(client, calls, what="study", unit="packing", quiet=quiet)]
     else:
         ckdir.mkdir(parents=True, exist_ok=True)
         md_progress = Progress(md_progress, lines=True)  # the MD status lines, on a terminal too
@@ -276,8 +277,11 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
     samples = []
     if workers is not None or scheduler is not None:
         with cluster.connect(workers=workers, scheduler=scheduler, what="report", quiet=quiet) as client:
-            samples = cluster.run_calls(client, cluster.report_tasks(paths, stability_max), what="report",
-                                        unit="file", quiet=quiet)
+            samples = cluster.run_calls(client, cluster.report_tasks(paths, stability_max,
+                                                                     absolute=scheduler is not None),
+                                        what="report", unit="file", quiet=quiet)
+            for s, p in zip(samples, paths):
+                s.path = p  # as the serial run names it
     else:
         with progress.bar(len(paths), "report", unit="file", quiet=quiet) as bar:
             for path in paths:

@@ -138,32 +138,33 @@ def test_local_cluster_gives_the_serial_files_and_report(serial, tmp_path, capsy
         assert (par.parent / "report_figures" / fig).read_bytes() == (one.parent / "report_figures" / fig).read_bytes()
 
 
-def test_an_unanswered_scheduler_is_a_clear_error_within_10_s(tmp_path):
+def test_an_unanswered_scheduler_is_a_clear_error_within_10_s(tmp_path, capsys):
+    """Timed from the call (distributed imported already: on a loaded machine a fresh
+    interpreter takes seconds to import it, which is not the wait for the scheduler)."""
     import socket
 
     with socket.socket() as s:  # a port where nothing listens
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     t0 = time.monotonic()
-    r = subprocess.run([*QUASISTATIC, "study", *ARGS, "--scheduler", f"tcp://127.0.0.1:{port}", "-o",
-                        str(tmp_path / "s")], capture_output=True, text=True, timeout=60)
+    code = main(["study", *ARGS, "--scheduler", f"tcp://127.0.0.1:{port}", "-o", str(tmp_path / "s")])
     took = time.monotonic() - t0
-    assert r.returncode == 2 and took < 10, (took, r.stderr)
-    assert r.stderr.count("\n") == 1 and r.stderr.startswith(
-        f"quasistatic study: error: --scheduler tcp://127.0.0.1:{port}: no Dask scheduler answered within 5 s ("), \
-        r.stderr
-    assert r.stderr.rstrip().endswith("start one with `dask scheduler` or check the address")
+    err = capsys.readouterr().err
+    assert code == 2 and took < 10, (took, err)
+    assert err.count("\n") == 1 and err.startswith(
+        f"quasistatic study: error: --scheduler tcp://127.0.0.1:{port}: no Dask scheduler answered within 5 s ("), err
+    assert err.rstrip().endswith("start one with `dask scheduler` or check the address")
     assert not (tmp_path / "s").exists()
 
 
 # ------------------------------------------------------------------ faults on a LocalCluster
 def test_ctrl_c_then_the_same_command_finishes_with_the_same_packings(serial, tmp_path):
     d = tmp_path / "int"
-    p = _study(d, "--workers", "2")
+    p = _study(d, "--workers", "2", start_new_session=True)
     _wait_for(lambda: len(_worker_processes(p.pid)) == 2, 60, "two worker processes", p)
     workers = _worker_processes(p.pid)
     _wait_for(lambda: _mid_task(d), 60, "checkpoint", p)
-    p.send_signal(signal.SIGINT)
+    os.killpg(p.pid, signal.SIGINT)  # as Ctrl-C in a terminal: to the command and its workers
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "quasistatic study: interrupted" in err and "Traceback" not in err, err
     assert not any(d.glob("*.h5")) or len(list(d.glob("*.h5"))) < 3  # stopped before the end
