@@ -275,7 +275,8 @@ def study_tasks(out: Path, jobs: list, states: list, n: int, pressures: list, md
     included: kept while the partner needs it, then dropped) are those of the serial run;
     a dependency through the scheduler keeps no state beyond the files, because a rerun
     of the study finds the first task's file and skips it.  (Running A then C in one task
-    would do the same but leave a core idle while B and D wait.)
+    would keep the same files too, but a worker lost during C would then redo A's task as
+    well; this way each task is one job of the serial run, with its own line, lock and rerun.)
     """
     from .study import _PARTNER
 

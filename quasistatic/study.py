@@ -263,7 +263,8 @@ def analyse(folder, *, quiet: bool = True, stability_max: int = STABILITY_MAX_GR
             scheduler: str | None = None) -> list[Sample]:
     """Numbers of every ``*.h5`` file of ``folder`` (module docstring), sorted by state and seed.
     ``workers`` or ``scheduler``: the files are analysed in parallel on Dask, as in
-    :func:`run_study`, with the same numbers."""
+    :func:`run_study`; the numbers are those of a serial run with the workers' one BLAS
+    thread (another thread count sums the factorization in another order: last bits)."""
     folder = Path(folder)
     if workers is not None or scheduler is not None:
         from . import cluster
