@@ -97,3 +97,16 @@ class MissingDependencyError(QuasistaticError, ImportError):
 class FileWarning(UserWarning):
     """A note about the files of a run that the user should see: a stale temporary file of
     a killed writer removed.  The CLI shows it as one line."""
+
+
+class LammpsError(QuasistaticError):
+    """A LAMMPS run of the LAMMPS engine failed: it could not start, exited non-zero, hit its
+    step cap or wrote no final state.  The message quotes the last lines of its log.
+
+    Attributes: ``reason`` ("start", "exit", "step_cap", "incomplete", "output") and
+    ``log_tail`` (those lines).
+    """
+
+    def __init__(self, message: str, *, reason: str = "exit", log_tail: str = ""):
+        super().__init__(message)
+        self.reason, self.log_tail = reason, log_tail

@@ -39,16 +39,68 @@ def md_settings(**options):
     return Settings(**given)
 
 
+class _Default(float):
+    """A default told apart from the same value given on the command line (by identity:
+    argparse stores a non-string default as it is)."""
+
+
+#: --checkpoint-interval when not given
+CHECKPOINT_INTERVAL = _Default(60.0)
+
+
 def add_run_arguments(parser) -> None:
     """--checkpoint, --checkpoint-interval, --quiet, --md-progress, -o/--output: how every MD command runs."""
     from ._common import add_output_option
 
     parser.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
-    parser.add_argument("--checkpoint-interval", type=seconds, default=60.0, help="seconds between checkpoints")
+    parser.add_argument("--checkpoint-interval", type=seconds, default=CHECKPOINT_INTERVAL,
+                        help="seconds between checkpoints (default 60)")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
     parser.add_argument("--md-progress", action="store_true",
                         help="the periodic MD status lines on a terminal too (else its progress bar only)")
     add_output_option(parser, required=True, help="output HDF5 file")
+
+
+ENGINES = ("quasistatic", "lammps")
+
+
+def add_engine_arguments(parser) -> None:
+    """--engine, --ranks, --lmp: which MD engine runs the protocol (prepare, compress)."""
+    parser.add_argument("--engine", choices=ENGINES, default="quasistatic",
+                        help="MD engine: quasistatic (this toolkit's, default) or lammps (the same recipe written as "
+                             "a LAMMPS input and run with mpirun; docs/md.md)")
+    parser.add_argument("--ranks", type=int, default=None, metavar="K",
+                        help="MPI processes of the LAMMPS run (--engine lammps only; default 1)")
+    parser.add_argument("--lmp", default=None, metavar="EXECUTABLE",
+                        help="LAMMPS executable (--engine lammps only; default lmp on PATH)")
+
+
+def lammps_options(args, refused: dict) -> dict | None:
+    """The LAMMPS engine's options of the command line (ranks, lmp), or None with --engine
+    quasistatic.  --ranks and --lmp without --engine lammps, a --ranks below 1, and the
+    options of ``refused`` (flag -> (given?, why)) that the LAMMPS recipe cannot honour are
+    refused (InputError naming the flag) rather than ignored."""
+    from ..errors import InputError
+
+    if args.engine != "lammps":
+        for flag, value in (("--ranks", args.ranks), ("--lmp", args.lmp)):
+            if value is not None:
+                raise InputError(f"{flag} is an option of --engine lammps (the engine is {args.engine})")
+        return None
+    if args.ranks is not None and args.ranks < 1:
+        raise InputError(f"--ranks must be an integer >= 1, got {args.ranks}")
+    for flag, (given, why) in refused.items():
+        if given:
+            raise InputError(f"{flag} cannot be used with --engine lammps: {why}")
+    return {"ranks": 1 if args.ranks is None else args.ranks, "lmp": args.lmp}
+
+
+def lammps_refusals(args) -> dict:
+    """The run options of every MD command that the LAMMPS engine cannot honour."""
+    return {"--checkpoint": (args.checkpoint is not None,
+                             "a LAMMPS run is not checkpointed (it runs to the end or fails, leaving nothing)"),
+            "--checkpoint-interval": (args.checkpoint_interval is not CHECKPOINT_INTERVAL,
+                                      "a LAMMPS run is not checkpointed")}
 
 
 def md_progress(args):

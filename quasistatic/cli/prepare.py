@@ -6,10 +6,13 @@ from pathlib import Path
 
 from ..errors import InputError
 from ._md import (
+    add_engine_arguments,
     add_inertia_number,
     add_run_arguments,
     best_state_saved,
     checkpoint_path,
+    lammps_options,
+    lammps_refusals,
     locked_outputs,
     md_progress,
     md_settings,
@@ -34,6 +37,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--dt-fraction", type=float, default=None, help="time step / collision time (default 0.04)")
     p.add_argument("--max-inertial-times", type=float, default=None,
                    help="give up a phase after this many inertial times sqrt(m/(P d)) (default 3000)")
+    add_engine_arguments(p)
     add_run_arguments(p)
     p.set_defaults(func=locked_outputs(run))
 
@@ -55,6 +59,9 @@ def run(args) -> int:
 
     out = Path(args.output)
     settings = settings_from_args(args)
+    engine = lammps_options(args, lammps_refusals(args))
+    if engine is not None:
+        return run_lammps(args, out, settings, engine)
     ckpt = checkpoint_path(args)
     with best_state_saved(out):
         pack, run_ = prepare_state(
@@ -64,10 +71,32 @@ def run(args) -> int:
         )
     io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})
     ckpt.unlink(missing_ok=True)
+    summary(args, pack, out)
+    return 0
+
+
+def run_lammps(args, out: Path, settings, engine: dict) -> int:
+    """prepare --engine lammps: the recipe run by LAMMPS in a folder next to the output
+    (removed afterwards); the output written only once the state passed our criteria."""
+    from .. import io
+    from ..md import lammps
+
+    with best_state_saved(out):
+        pack, lr, log, text = lammps.prepare_state(
+            args.state, n=args.n, pressure=args.pressure, seed=args.seed, mu=args.mu, settings=settings,
+            ranks=engine["ranks"], lmp=engine["lmp"], progress=md_progress(args), workdir=out.parent,
+            return_run=True)
+    io.save(out, pack, log=log, results={"prepare": pack.metadata, "lammps": {"input": text}})
+    summary(args, pack, out)
+    return 0
+
+
+def summary(args, pack, out: Path) -> None:
     md = pack.metadata
     print(f"state {args.state}: n = {pack.n}, Phi = {md['packing_fraction']:.5f}, z = {md['coordination']:.4f}, "
           f"z* = {md['coordination_backbone']:.4f}, "
           f"rattlers = {md['rattler_fraction']:.4f}, steps = {md['steps']}, "
           f"residuals: force {md['residuals']['force']:.2e}, torque {md['residuals']['torque']:.2e}, "
-          f"pressure {md['residuals']['pressure']:+.2e} -> {out}")
-    return 0
+          f"pressure {md['residuals']['pressure']:+.2e}"
+          + (f"; LAMMPS {md['engine_version']}, {md['ranks']} rank(s), CPU {md['cpu_seconds']:.1f} s, "
+             f"wall {md['wall_seconds']:.1f} s" if md.get("engine") == "lammps" else "") + f" -> {out}")
