@@ -40,6 +40,16 @@ straightforward stress-controlled compaction written to match our settings:
   energy: stricter than ours); the controller's affine modulus is N_c K_N(h̄) d²/(9V), ours
   Σ K_N l²/(9V) (equal spheres only).
 
+The input is the library's (:func:`quasistatic.md.lammps.lammps_input`, the recipe of
+``quasistatic prepare --engine lammps``) with ``--quench none`` by default: plain damped MD,
+the protocol of the recorded runs (``--quench power``: the library's relaxation).  Since the
+recipe moved there, the script also prints the power Σ F·v + Γ·ω as a 13th thermo column,
+marks its stage in the COMPACTED/REACHED/STEPCAP lines, dumps angular velocities and writes the
+state at the step cap; the law, damping, step, controller and criteria are those of the
+recorded runs, so their numbers stand.  ``parameters`` no longer records ``pdamp``, ``bmod``
+and ``tau_floor`` (estimates from a typical Φ and z that the script never used: the floor is
+computed in the script).
+
 The final LAMMPS state (``dump custom`` + ``dump local`` of the pair forces, full precision)
 is read with ``loaders.read(..., forces=...)`` and checked by quasistatic's own
 ``equilibrium.equilibrium_report``; Φ and z* are computed by quasistatic.  CPU seconds: the
@@ -57,7 +67,6 @@ import math
 import os
 import platform
 import re
-import resource
 import subprocess
 import sys
 import tempfile
@@ -74,26 +83,31 @@ sys.path.insert(0, str(HERE))
 
 from _common import cpu_model  # noqa: E402
 
+from quasistatic.md import lammps as L  # noqa: E402
+
 RESULTS = HERE / "results"
 PRESSURE = 1e4
 CHUNK = 50  # steps between updates of the strain rate and checks of the criteria
 DIAMETER = 1e-3
 
 LOGS = Path(os.environ.get("QS_BENCH_CACHE", HERE / ".cache")) / "lammps_compaction"
-THERMO = ("step", "cpu", "P", "Ptot", "phi", "Baff", "rate", "Fres", "Tres", "Kin", "loose", "done")
+#: columns of the thermo lines: the library's; runs recorded before it printed the power
+#: (column "pw") have 12 columns, the first ten the same
+THERMO = L.THERMO
 
 
 def thermo_history(text: str) -> np.ndarray:
-    """Rows (k, 12) of the thermo lines (columns THERMO) of a compaction log."""
+    """Rows (k, 10) of the thermo lines of a compaction log: step, cpu, P, Ptot, phi, Baff,
+    rate, Fres, Tres, Kin (both the library's 13-column lines and the earlier 12-column ones)."""
     rows = []
     for line in text.splitlines():
         parts = line.split()
-        if len(parts) == len(THERMO) and parts[0].isdigit():
+        if len(parts) in (len(THERMO), len(THERMO) - 1) and parts[0].isdigit():
             try:
-                rows.append([float(x) for x in parts])
+                rows.append([float(x) for x in parts[:10]])
             except ValueError:
                 continue
-    return np.array(rows).reshape(-1, len(THERMO))
+    return np.array(rows).reshape(-1, 10)
 
 
 def static_step(text: str, criteria: dict, pressure: float = PRESSURE):
@@ -111,115 +125,50 @@ def static_step(text: str, criteria: dict, pressure: float = PRESSURE):
     return int(h[first, 0]), float(h[first, 9])
 
 
-# LAMMPS's restitution → Tsuji coefficient polynomial (pair granular, damping tsuji)
-_TSUJI = (1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)
+tsuji_restitution = L.tsuji_restitution  # md_lammps_triaxial.py uses the same mapping
 
 
-def tsuji_alpha(e: float) -> float:
-    return sum(c * e**k for k, c in enumerate(_TSUJI))
-
-
-def tsuji_restitution(alpha: float) -> float:
-    """The e for which LAMMPS's polynomial gives ``alpha`` (bisection on [-1, 1], decreasing)."""
-    lo, hi = -1.0, 1.0
-    if not tsuji_alpha(hi) <= alpha <= tsuji_alpha(lo):
-        raise ValueError(f"tsuji coefficient {alpha} outside the polynomial's range on [-1, 1]")
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if tsuji_alpha(mid) > alpha:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
-
-
-# ------------------------------------------------------------------ the common start
-def initial_gas(n: int, seed: int, mu: float, pressure: float = PRESSURE):
-    """The gas and velocities prepare_state starts from: (Packing, velocities (n, 3) m/s, Settings)."""
-    from quasistatic.md import Settings, random_gas
-    from quasistatic.packing import Material
-
-    s = Settings()
-    material = Material.glass()
-    law = material.law.with_friction(mu)
-    rng_gas, _ = (np.random.default_rng(x) for x in np.random.SeedSequence(seed).spawn(2))
-    gas = random_gas(n, s.phi_gas, DIAMETER, rng_gas, material.density, law)
-    m = material.density * math.pi / 6.0 * DIAMETER**3
-    ti = math.sqrt(m / (pressure * DIAMETER))
-    v = rng_gas.normal(size=(n, 3))
-    v -= v.mean(axis=0)
-    v *= s.gas_speed * DIAMETER / ti / math.sqrt(np.mean(np.sum(v * v, axis=1)))
-    return gas, v, s
-
-
-def write_data(path: Path, gas, v) -> None:
-    """LAMMPS data file of ``gas`` (loaders' writer) plus a Velocities section."""
-    import loaders
-
-    loaders.write(path, gas, format="lammps_data")
-    with open(path, "a") as f:
-        f.write("\nVelocities\n\n")
-        for k, (a, b, c) in enumerate(v):
-            f.write(f"{k + 1} {float(a)!r} {float(b)!r} {float(c)!r} 0 0 0\n")
-
-
-# ------------------------------------------------------------------ LAMMPS input
+# ------------------------------------------------------------------ LAMMPS input: the library's
 #: friction of the assembly per recipe (prepare_state's STATES, D at μ); B and A end, as in
 #: prepare_state, by switching to μ = 0.3, which leaves their equilibrated states in
 #: equilibrium (the Coulomb cone only widens), so the LAMMPS run stops at the assembly
 MU0 = {"A": 0.0, "B": 0.02, "D": 0.3}
-#: typical Φ, z of each state at 10 kPa (the controller's affine modulus: docs/md.md)
-TYPICAL = {"A": (0.636, 6.07), "B": (0.628, 5.79), "D": (0.59, 4.6)}
 
 
-def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_damping: float = 0.0) -> dict:
-    """Every number of the LAMMPS input, from our Settings and the glass law."""
+def _stage(state: str, pressure: float = PRESSURE):
+    from quasistatic.md import Settings
+    from quasistatic.packing import Material
+
+    mat = Material.glass()
+    return L.stage_for(state, pressure, mat.law.with_friction(MU0[state]), Settings(), DIAMETER, mat.density,
+                       dump="final")
+
+
+def parameters(state: str, n: int, pressure: float = PRESSURE, tangential_damping: float = 0.0,
+               quench: str = "none") -> dict:
+    """The numbers of the LAMMPS input (quasistatic.md.lammps.stage_for: our Settings and the glass law)."""
     from quasistatic.md import Settings
     from quasistatic.packing import Material
 
     s = Settings()
-    law = Material.glass().law
-    rho_s = Material.glass().density
-    mu = MU0[state]
-    frictionless = mu == 0.0
-    zeta = s.zeta if frictionless else s.zeta_frictional
-    tau = s.tau if frictionless else s.tau_frictional
-    d = DIAMETER
-    m = rho_s * math.pi / 6.0 * d**3
-    ti = math.sqrt(m / (pressure * d))
-    estar = law.e_star
-    rs = 0.25 * d
-    kh = 4.0 / 3.0 * estar * math.sqrt(rs)  # F = kh h^{3/2}
-    h_pd2 = (pressure * d * d / kh) ** (2.0 / 3.0)
-    kn = 2.0 * estar * math.sqrt(rs * h_pd2)
-    dt = s.dt_fraction * math.pi * math.sqrt(0.5 * m / kn)
-    # affine bulk modulus at P* (controller gain): B = Σ K_N L² / (9V), K_N = (3/2) F/h, at the
-    # mean force F̄ = π P d² / (Φ z) with the typical Φ, z of the state
-    phi, z = TYPICAL[state]
-    fbar = math.pi * pressure * d * d / (phi * z)
-    hbar = (fbar / kh) ** (2.0 / 3.0)
-    vol = n * math.pi / 6.0 * d**3 / phi
-    bmod = (n * z / 2.0) * 1.5 * fbar / hbar * d * d / (9.0 * vol)
-    side = vol ** (1.0 / 3.0)
-    tau_floor = 2.0 * side * math.sqrt(phi * rho_s / bmod)
-    alpha = 2.0 * zeta * math.sqrt(1.5)
-    return {"state": state, "mu": mu, "zeta": zeta, "tangential_damping": float(tangential_damping),
-            "tsuji_alpha": alpha, "tsuji_e": tsuji_restitution(alpha),
-            "E": law.E, "nu": law.nu, "density": rho_s, "d": d, "mass": m, "inertial_time": ti, "dt": dt,
-            "skin": s.skin * d, "rate_gas": s.inertia_gas / ti, "rate_dense": s.inertia / ti,
-            "phi_gas": s.phi_gas, "phi_dense": s.phi_dense,
-            # at the cap while P < far_pressure P* (Settings.far_pressure; 0 in versions without it)
-            "far_pressure": float(getattr(s, "far_pressure", 0.0)),
-            "pdamp": max(tau * ti, tau_floor), "tau_set": tau * ti, "tau_floor": tau_floor, "bmod": bmod,
-            "hertz_k": kh, "estar": estar, "pressure": pressure,
-            "criteria": {"force": s.criteria.force, "torque": s.criteria.torque,
-                         "pressure": s.criteria.pressure,
-                         "kinetic": s.criteria.kinetic}}
+    mat = Material.glass()
+    st = _stage(state, pressure)
+    m = mat.density * math.pi / 6.0 * DIAMETER**3
+    alpha = 2.0 * st.zeta * math.sqrt(1.5)
+    return {"state": state, "mu": st.mu, "zeta": st.zeta, "tangential_damping": float(tangential_damping),
+            "quench": quench, "tsuji_alpha": alpha, "tsuji_e": L.tsuji_restitution(alpha), "E": mat.law.E,
+            "nu": mat.law.nu, "density": mat.density, "d": DIAMETER, "mass": m,
+            "inertial_time": math.sqrt(m / (pressure * DIAMETER)), "dt": st.dt, "skin": s.skin * DIAMETER,
+            "rate_gas": st.rate_gas, "rate_dense": st.rate_dense, "phi_gas": s.phi_gas, "phi_dense": s.phi_dense,
+            "far_pressure": st.far_pressure, "tau_set": st.tau,
+            "hertz_k": 4.0 / 3.0 * mat.law.e_star * math.sqrt(0.25 * DIAMETER), "estar": mat.law.e_star,
+            "pressure": pressure, "criteria": s.to_dict()["criteria"]}
 
 
 def granular_setup(p: dict, data: str, tangential: str) -> str:
     """The LAMMPS lines that read ``data`` and set the Hertz–Mindlin law (E, ν, the Tsuji
-    restitution of ``p``; ``tangential`` the tangential model), neighbours and integrator."""
+    restitution of ``p``; ``tangential`` the tangential model), neighbours and integrator
+    (md_lammps_triaxial.py's set-up; the compaction's is the library's)."""
     return f"""units si
 atom_style sphere
 boundary p p p
@@ -235,138 +184,65 @@ timestep {p['dt']!r}"""
 
 
 def lammps_input(p: dict, data: str, max_steps: int) -> str:
-    """The LAMMPS input of one compaction (paths relative to the run folder)."""
-    c = p["criteria"]
-    if p["mu"] > 0:
-        tang = f"tangential mindlin_rescale/force NULL {p['tangential_damping']!r} {p['mu']!r}"
-    else:
-        tang = "tangential linear_nohistory 0.0 0.0"
-    chunk = CHUNK
-    n_chunks = max_steps // chunk
-    return (f"""# compaction of a granular gas to P* = {p['pressure']:g} Pa and static equilibrium (state {p['state']})
-# written by benchmarks/md_lammps_compaction.py
-{granular_setup(p, data, tang)}
+    """The LAMMPS input of one compaction (quasistatic.md.lammps.lammps_input, paths relative to the run folder)."""
+    from quasistatic.md import Settings
+    from quasistatic.packing import Material
 
-variable Pt equal {p['pressure']!r}
-compute p all pressure NULL virial
-variable P equal c_p
-variable phi equal (count(all)*PI/6*{p['d']!r}^3)/vol
-compute cnt all contact/atom
-compute ids all property/local patom1 patom2 cutoff radius
-compute fn all pair/local force cutoff radius
-compute ft all pair/local p1 p2 p3 cutoff radius
-compute del all pair/local p10 p11 p12 cutoff radius
-# mean normal force as sum / count: the average of an empty list (a gas) is NaN
-compute fns all reduce sum c_fn
-compute nc all reduce sum c_cnt
-variable fnm equal abs(c_fns)/(0.5*c_nc+1e-300)  # damping can make a sum of few pairs negative
-# mean overlap of the touching pairs (equal spheres): the affine modulus and the stored energy come from
-# the geometry, as ours (the pair force includes the collisional damping)
-compute dl all pair/local dist cutoff radius
-compute dave all reduce ave c_dl
-variable hm equal ({p['d']!r}-c_dave)*(c_dave>0)
-compute tq all property/atom tqx tqy tqz
-compute om all property/atom omegax omegay omegaz
-compute rad all property/atom radius
-variable act atom c_cnt>=2
-variable fres atom v_act*sqrt(fx*fx+fy*fy+fz*fz)
-variable tres atom v_act*sqrt(c_tq[1]^2+c_tq[2]^2+c_tq[3]^2)
-variable kact atom v_act*0.5*mass*(vx*vx+vy*vy+vz*vz+0.4*c_rad*c_rad*(c_om[1]^2+c_om[2]^2+c_om[3]^2))
-compute res all reduce max v_fres v_tres
-compute kin all reduce sum v_kact
-variable Fres equal c_res[1]/(v_fnm+1e-300)
-variable Tres equal c_res[2]/(v_fnm*{p['d']!r}+1e-300)
-variable eel equal 0.4*(c_nc/2)*{p['hertz_k']!r}*v_hm^2.5
-variable Kin equal c_kin/(v_eel+1e-300)
-variable Perr equal abs(v_P/v_Pt-1)
-variable loose equal (v_Perr<0.02)&&(v_Kin<1e-2)
-variable done equal (v_Fres<{c['force']!r})&&(v_Tres<{c['torque']!r})&&(v_Perr<{c['pressure']!r})&&(v_Kin<{c['kinetic']!r})
-
-compute ptot all pressure thermo_temp
-variable Ptot equal c_ptot
-variable Baff equal (c_nc/2)*2*{p['estar']!r}*sqrt({0.25 * p['d']!r}*v_hm)*{p['d']!r}^2/(9*vol)
-variable tfl equal 2*vol^(1.0/3.0)*sqrt(mass(all)/vol/(v_Baff+1e-30))
-variable tau equal {p['tau_set']!r}*({p['tau_set']!r}>=v_tfl)+v_tfl*(v_tfl>{p['tau_set']!r})
-variable cap equal (v_phi<{p['phi_dense']!r})*{p['rate_gas']!r}+(v_phi>={p['phi_dense']!r})*{p['rate_dense']!r}
-variable r0 equal (v_Ptot-v_Pt)/(3*(v_Baff+1e-30)*v_tau)
-# with no load-bearing contact (B = 0) the clamp gives the cap, as in our controller
-variable rc equal v_r0*(abs(v_r0)<=v_cap)+v_cap*(v_r0>v_cap)-v_cap*(v_r0<-v_cap)
-variable far equal v_P<{p.get('far_pressure', 0.0) * p['pressure']!r}
-variable rate equal v_far*(-v_cap)+(1-v_far)*v_rc
-variable cflag equal 0
-
-thermo_style custom step cpu v_P v_Ptot v_phi v_Baff v_rate v_Fres v_Tres v_Kin v_loose v_done
-thermo {chunk}
-thermo_modify norm no flush yes
-run 0
-# cell: L <- L (1 + r dt) every step, r held for a chunk (set from the stress at its start)
-variable rnow equal ${{rate}}
-variable L0 equal $(lx)
-variable dL equal (lx-v_L0)+lx*v_rnow*dt
-variable vL equal lx*v_rnow
-fix def all deform 1 x variable v_dL v_vL y variable v_dL v_vL z variable v_dL v_vL remap x
-run 0  # full set-up with the fix (the chunks below skip it: fix deform's reference box is this one)
-variable k loop {n_chunks}
-label loop
-run {chunk} pre no post no
-variable rnow equal ${{rate}}
-if "${{cflag}} == 0 && ${{loose}} == 1" then "print 'COMPACTED step $(step)'" "variable cflag equal 1"
-if "${{done}} == 1" then "jump SELF finish"
-next k
-jump SELF loop
-label finish
-unfix def
-run 0
-print "FINAL step $(step) P $(v_P:%.10g) phi $(v_phi:%.10g) Fres $(v_Fres:%.4e) """
-            """Tres $(v_Tres:%.4e) Kin $(v_Kin:%.4e) done $(v_done)"
-
-dump d1 all custom 1 final.dump id type radius mass x y z vx vy vz fx fy fz tqx tqy tqz
-dump_modify d1 format float %.17g
-dump d2 all local 1 final.local c_ids[1] c_ids[2] c_fn c_ft[1] c_ft[2] c_ft[3] c_del[1] c_del[2] c_del[3]
-dump_modify d2 format float %.17g
-run 0
-""")
+    mat = Material.glass()
+    return L.lammps_input([_stage(p["state"], p["pressure"])], mat.law, DIAMETER, mat.density, Settings(), data=data,
+                          max_steps=max_steps, quench=p.get("quench", "none"),
+                          tangential_damping=p["tangential_damping"],
+                          title=f"compaction to P* = {p['pressure']:g} Pa and static equilibrium (state {p['state']})")
 
 
 def run_lammps(state: str, n: int, seed: int, max_steps: int, lmp: str, keep: Path | None = None,
-               tangential_damping: float = 0.0) -> dict:
+               tangential_damping: float = 0.0, quench: str = "none") -> dict:
     """One LAMMPS compaction: returns the record (times, stages, final state checked by quasistatic)."""
-    import loaders
     from quasistatic.backbone import coordination_backbone, rattlers
     from quasistatic.contacts import find_contacts
     from quasistatic.equilibrium import equilibrium_report
+    from quasistatic.errors import LammpsError
+    from quasistatic.md import Settings
     from quasistatic.packing import Material
 
-    p = parameters(state, n, tangential_damping=tangential_damping)
-    gas, v, _ = initial_gas(n, seed, p["mu"])
+    p = parameters(state, n, tangential_damping=tangential_damping, quench=quench)
+    mat = Material.glass()
+    law0 = mat.law.with_friction(p["mu"])
+    gas, v = L.initial_gas(n, seed, law0, Settings(), mat, DIAMETER, PRESSURE)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        write_data(tmp / "gas.data", gas, v)
+        L.write_data(tmp / "gas.data", gas, v)
         text = lammps_input(p, "gas.data", max_steps)
-        (tmp / "in.compact").write_text(text)
-        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
         load0 = os.getloadavg()[0]
-        proc = subprocess.run(["nice", "-n", "5", lmp, "-in", "in.compact", "-log", "log.lammps"], cwd=tmp,
-                              capture_output=True, text=True,
-                              env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})
-        wall = time.perf_counter() - t0
-        ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-        out = proc.stdout
+        stem = "final"
+        try:
+            lr = L.run_lammps(text, tmp, ranks=1, lmp=lmp)
+            out, cpu, wall = lr.log, lr.cpu_seconds, lr.wall_seconds
+        except LammpsError as err:  # the cap: the state there is recorded (its dump is written at the cap)
+            if err.reason != "step_cap":
+                raise
+            out, cpu, wall, stem = err.run.log, err.run.cpu_seconds, err.run.wall_seconds, "capped"
         LOGS.mkdir(parents=True, exist_ok=True)
         (LOGS / f"log_{state}_N{n}_seed{seed}{'_td' if tangential_damping else ''}.lammps").write_text(out)
         if keep is not None:
             keep.mkdir(parents=True, exist_ok=True)
             (keep / f"in.compact_{state}_N{n}").write_text(text)
             (keep / f"log_{state}_N{n}.lammps").write_text(out)
-        if proc.returncode:
-            raise RuntimeError(f"LAMMPS failed ({proc.returncode}):\n{out[-3000:]}\n{proc.stderr[-3000:]}")
-        law = Material.glass().law  # μ = 0.3: the final law of both recipes
-        pack = loaders.read(tmp / "final.dump", forces=tmp / "final.local", law=law, density=p["density"])
+        law = mat.law  # μ = 0.3: the final law of both recipes
+        pack, _, _ = L.load_state(tmp, stem, law, p["density"])
     # stages: the compaction ends when |P/P* − 1| < 0.02 and E_kin/E_el < 1e-2 (ours), then equilibration
-    cm = re.search(r"COMPACTED step (\d+)", out)
-    fin = re.search(r"FINAL step (\d+) P (\S+) phi (\S+) Fres (\S+) Tres (\S+) Kin (\S+) done (\S+)", out)
+    cm = re.search(r"COMPACTED stage 1 step (\d+)", out)
+    fin = re.search(r"(?:REACHED|STEPCAP) stage 1 step (\d+) (?:P (\S+) )?phi (\S+) Fres (\S+) Tres (\S+) Kin (\S+)",
+                    out)
+    if fin is None:  # the STEPCAP line orders its fields otherwise
+        fin = re.search(r"STEPCAP stage 1 step (\d+) Fres (\S+) Tres (\S+) Perr (\S+) Kin (\S+) phi (\S+)", out)
+        final = {"P": float("nan"), "packing_fraction": float(fin.group(6)), "force_residual": float(fin.group(2)),
+                 "torque_residual": float(fin.group(3)), "kinetic_ratio": float(fin.group(5))}
+    else:
+        final = {"P": float(fin.group(2)), "packing_fraction": float(fin.group(3)),
+                 "force_residual": float(fin.group(4)), "torque_residual": float(fin.group(5)),
+                 "kinetic_ratio": float(fin.group(6))}
+    reached = "REACHED stage 1" in out
     ver = re.search(r"LAMMPS \((.*)\)", out)
     rep = equilibrium_report(pack)
     c = find_contacts(pack)
@@ -381,12 +257,10 @@ def run_lammps(state: str, n: int, seed: int, max_steps: int, lmp: str, keep: Pa
         # CPU split in proportion to the steps (the same work per step)
         "cpu_s_by_stage": {k: cpu * s["steps"] / steps for k, s in stages.items() if s["steps"] is not None},
         "us_per_particle_step_cpu": cpu / (steps * n) * 1e6 if steps else None,
-        "reached_lammps_criteria": fin.group(7) == "1",
+        "reached_lammps_criteria": reached,
         # from then on the force, torque and pressure criteria held at every check
         "static_criteria_step": sstep, "kinetic_ratio_at_static_step": skin,
-        "lammps_final": {"P": float(fin.group(2)), "packing_fraction": float(fin.group(3)),
-                         "force_residual": float(fin.group(4)),
-                         "torque_residual": float(fin.group(5)), "kinetic_ratio": float(fin.group(6))},
+        "lammps_final": final,
         "check": {"force_residual": rep.force_residual, "torque_residual": rep.torque_residual,
                   "pressure_Pa": rep.pressure, "pressure_error": rep.pressure / PRESSURE - 1.0,
                   "is_equilibrium_1e-4": bool(rep.is_equilibrium(1e-4) and abs(rep.pressure / PRESSURE - 1) < 1e-4),
@@ -572,6 +446,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lmp", default="lmp")
     ap.add_argument("--tangential-damping", type=float, default=0.0,
                     help="LAMMPS tangential damping, as a factor of the normal one (ours: none; default 0)")
+    ap.add_argument("--quench", default="none", choices=L.QUENCHES,
+                    help="relaxation of the LAMMPS run (quasistatic.md.lammps; default none: the plain damped MD "
+                         "of the recorded runs)")
     ap.add_argument("--out", default=str(RESULTS / "md_lammps_compaction"))
     ap.add_argument("--report", action="store_true", help="rebuild json/md from the recorded runs only")
     args = ap.parse_args(argv)
@@ -587,7 +464,7 @@ def main(argv=None) -> int:
             recs = []
             if not args.no_lammps:
                 r = run_lammps(state, args.n, args.seed, args.max_steps, args.lmp,
-                               tangential_damping=args.tangential_damping)
+                               tangential_damping=args.tangential_damping, quench=args.quench)
                 r["input"] = lammps_input(r["parameters"], "gas.data", args.max_steps)
                 recs.append(r)
             if args.ours:

@@ -307,7 +307,8 @@ def _stage_block(k: int, st: Stage, prev: Stage | None, law, history: bool, td: 
     out += [f"next c{k}", f"jump SELF loop{k}",
             f"print 'STEPCAP stage {k} step $(step) Fres $(v_Fres:%.3e) Tres $(v_Tres:%.3e) "
             f"Perr $(v_Perr:%.3e) Kin $(v_Kin:%.3e) phi $(v_phi:%.6f)'",
-            "jump SELF finish", f"label end{k}"]
+            # the state at the cap, for a caller that keeps the folder (an error otherwise)
+            *_dump_lines("capped"), "jump SELF finish", f"label end{k}"]
     if quench == "viscous":
         out += ["unfix visc"]
     out += [f"print 'REACHED stage {k} step $(step) P $(v_P:%.10g) phi $(v_phi:%.10g) Fres $(v_Fres:%.4e) "
@@ -478,17 +479,20 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
         extra = "" if log.strip() else " (no log.lammps written)"
         raise LammpsError(f"LAMMPS exited with status {rc}{extra}; last lines of its output:\n"
                           + log_tail(_merge(log, screen)), reason="exit", log_tail=log_tail(_merge(log, screen)))
+    ver = re.search(r"^LAMMPS \((.*)\)", text_out, re.M)
+    run = LammpsRun(folder, text_out, ver.group(1) if ver else "unknown", ranks, cpu, wall,
+                    (load0, os.getloadavg()[0]))
     m = re.search(r"^STEPCAP stage (\d+) step (\d+)(.*)$", text_out, re.M)
     if m:
-        raise LammpsError(f"LAMMPS stage {m.group(1)} hit its step cap at step {m.group(2)} without meeting the "
+        err = LammpsError(f"LAMMPS stage {m.group(1)} hit its step cap at step {m.group(2)} without meeting the "
                           f"criteria ({m.group(3).strip()}); raise --max-inertial-times; last lines of the log:\n"
                           + log_tail(text_out), reason="step_cap", log_tail=log_tail(text_out))
+        err.run = run  # times and log of the run that hit the cap (its state: capped.dump, .local)
+        raise err
     if "FINISHED" not in text_out:
         raise LammpsError("LAMMPS ended without finishing its script; last lines of the log:\n" + log_tail(text_out),
                           reason="incomplete", log_tail=log_tail(text_out))
-    ver = re.search(r"^LAMMPS \((.*)\)", text_out, re.M)
-    return LammpsRun(folder, text_out, ver.group(1) if ver else "unknown", ranks, cpu, wall,
-                     (load0, os.getloadavg()[0]))
+    return run
 
 
 def _merge(log: str, screen: list) -> str:
