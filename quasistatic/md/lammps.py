@@ -625,7 +625,7 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     """
     from ..packing import Material
     from .engine import require_md_memory
-    from .protocol import Progress, Settings
+    from .protocol import Progress, Settings, check_target_pressure
 
     state = str(state).upper()
     if state not in ("A", "B", "C", "D"):
@@ -645,6 +645,7 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     final_law = material.law.with_friction(mu)
     mu0 = MU0.get(state, mu)
     law0 = final_law.with_friction(mu0)
+    check_target_pressure(law0, pressure, diameter, "compaction")  # as ours, before any work
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
     find_executables(lmp, ranks)  # a missing binary is reported before any work
     stem = "final"
@@ -720,7 +721,7 @@ def compress_isotropic(packing, pressures, *, settings=None, ranks: int = 1, lmp
     tangential springs of a data file, so they start at zero (the normal forces follow from
     the overlaps).  Equal spheres of a Hertz–Mindlin law only (the script's affine modulus
     and stored-energy estimate use one diameter)."""
-    from .protocol import Progress, Settings
+    from .protocol import Progress, Settings, check_target_pressure
 
     pressures = [float(p) for p in np.atleast_1d(pressures)]
     if not pressures or any(not (p > 0 and math.isfinite(p)) for p in pressures):
@@ -733,6 +734,8 @@ def compress_isotropic(packing, pressures, *, settings=None, ranks: int = 1, lmp
         raise InputError("the LAMMPS engine compresses equal spheres only (its controller's affine modulus uses "
                          f"one diameter); the packing's radii span {r.min():.6g}..{r.max():.6g} m")
     s = Settings() if settings is None else settings
+    for p in pressures:
+        check_target_pressure(law, p, 2.0 * float(r.mean()), f"compress {p:.3g}")
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
     find_executables(lmp, ranks)
     d, rho = 2.0 * float(r.mean()), packing.material.density
