@@ -86,6 +86,9 @@ def run_lammps(state: str, n: int, ranks: int, method: str = "power", purpose: s
             rec["last"] = {"step": int(last["step"]), "cpu_s_rank0": last["cpu"], "packing_fraction": last["phi"],
                            "force_residual": last["Fres"], "torque_residual": last["Tres"],
                            "pressure_error": last["P"] / PRESSURE - 1.0, "kinetic": last["Kin"]}
+        run = getattr(err, "run", None)  # a run that hit its cap: its times
+        if run is not None:
+            rec.update(cpu_s=run.cpu_seconds, wall_s=run.wall_seconds, lammps=run.version)
         pk = getattr(err, "packing", None)
         if pk is not None:
             rec["metadata"] = _clean(pk.metadata)
@@ -167,7 +170,8 @@ def _row(r: dict) -> str:
         last = r.get("last") or {}
         what = {"wall_limit": "stopped at the deadline", "step_cap": "step cap", "exit": "LAMMPS error",
                 "not_our_criteria": "missed our criteria"}.get(r.get("outcome"), r.get("outcome"))
-        return (f"| {code} | {r['state']} | {r['n']} | {r.get('ranks', 1)} | {r.get('method', '-')} | - | {wall} | "
+        cpu = f"{r['cpu_s']:.0f}" if r.get("cpu_s") is not None else "-"
+        return (f"| {code} | {r['state']} | {r['n']} | {r.get('ranks', 1)} | {r.get('method', '-')} | {cpu} | {wall} | "
                 f"{last.get('step', '-')} | {_f(last.get('packing_fraction'), '.4f')} | - | "
                 f"{_f(last.get('force_residual'), '.1e')} | {_f(last.get('torque_residual'), '.1e')} | "
                 f"{_f(last.get('pressure_error'), '.1e')} | {_f(last.get('kinetic'), '.1e')} | {what} | {load} |")
@@ -204,6 +208,14 @@ def markdown(doc: dict) -> str:
                   "Σ F·v + Γ·ω < 0; +td: LAMMPS's tangential damping equal to the normal one; viscous: `fix "
                   "viscous` with damping time half the cell's sound-crossing time; none: plain damped MD.", ""] + HEAD
         lines += [_row(r) for r in rel]
+        parts = [f"{r['method']}: compacted at step {r['compacted_step']}, then {r['steps'] - r['compacted_step']} "
+                 f"steps to our criteria ({r['cpu_s'] * (r['steps'] - r['compacted_step']) / r['steps']:.0f} CPU s "
+                 "in proportion)" for r in rel if r.get("compacted_step") and r.get("outcome") == "equilibrium"]
+        parts += [f"{r['method']}: not there at its cap of {r['last']['step']} steps" for r in rel
+                  if r.get("outcome") == "step_cap" and r.get("last")]
+        if parts:
+            lines += ["", "The relaxation alone (the compaction, the same rule for all, ends when |P/P* − 1| < 0.02 "
+                      "and E_kin/E_el < 1e-2): " + "; ".join(parts) + "."]
         prior = doc.get("prior")
         if prior:
             lines += ["", prior]

@@ -21,6 +21,7 @@ from quasistatic.errors import InputError, LammpsError, MissingDependencyError
 from quasistatic.md import Settings
 from quasistatic.md import lammps as L
 from quasistatic.packing import Material
+from quasistatic.vocabulary import FORMER_NAMES
 
 LMP = shutil.which("lmp")
 MPIRUN = shutil.which("mpirun")
@@ -127,6 +128,7 @@ def _check_file(path: Path, ranks: int) -> dict:
     assert abs(rep.pressure / 1e4 - 1.0) <= c.pressure
     assert md["residuals"]["kinetic"] <= c.kinetic
     assert pack.contact_forces is not None and pack.material.law.mu == 0.3
+    assert not set(md) & set(FORMER_NAMES), "metadata under former names (docs/concepts.md glossary)"
     return md
 
 
@@ -178,6 +180,17 @@ def test_real_lammps_step_cap(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "hit its step cap" in err and "STEPCAP stage 1" in err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@needs_lmp
+@pytest.mark.slow
+def test_real_lammps_state_c(tmp_path):
+    """C: A's frictionless assembly dilated, mixed, recompressed with friction, all in one script."""
+    pack, lr, log, text = L.prepare_state("C", n=N, seed=1, progress=False, workdir=tmp_path, return_run=True)
+    assert "MIXING stage 2" in lr.log and "REACHED stage 2" in lr.log
+    rep = equilibrium_report(pack)
+    assert rep.force_residual <= 1e-4 and pack.metadata["residuals"]["kinetic"] <= 1e-8
+    assert pack.metadata["state"] == "C" and pack.metadata["mu0"] == 0.0
 
 
 # ------------------------------------------------------------------ failures with a fake lmp

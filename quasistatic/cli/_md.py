@@ -54,7 +54,7 @@ def add_run_arguments(parser) -> None:
 
     parser.add_argument("--checkpoint", default=None, help="checkpoint file (default OUTPUT.ckpt); resumed if present")
     parser.add_argument("--checkpoint-interval", type=seconds, default=CHECKPOINT_INTERVAL,
-                        help="seconds between checkpoints (default 60)")
+                        help="seconds between checkpoints")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
     parser.add_argument("--md-progress", action="store_true",
                         help="the periodic MD status lines on a terminal too (else its progress bar only)")

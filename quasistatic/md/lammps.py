@@ -386,7 +386,10 @@ def find_executables(lmp: str | None, ranks: int) -> list[str]:
         raise MissingDependencyError(
             f"mpirun not found (needed for {ranks} ranks): install the Debian package openmpi-bin "
             "(apt-get install openmpi-bin; the README set-up does), or run with --ranks 1")
-    cmd = [mpirun, "-np", str(ranks)]
+    # unbound ranks: OpenMPI binds each rank to a core by default, and on cores shared with
+    # other work a rank bound to a busy core stalls every rank waiting for it (measured: a
+    # 2-rank run 20 times slower under load than unbound)
+    cmd = [mpirun, "-np", str(ranks), "--bind-to", "none"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-run-as-root")  # OpenMPI refuses root otherwise
     if ranks > (os.cpu_count() or 1):
@@ -432,7 +435,10 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
     (folder / "in.lammps").write_text(text)
     env = dict(os.environ, OMP_NUM_THREADS="1",
                # shared-memory transport without cross-memory attach, which containers often forbid
-               OMPI_MCA_btl_vader_single_copy_mechanism="none")
+               OMPI_MCA_btl_vader_single_copy_mechanism="none",
+               # a rank waiting for another yields its core rather than spinning: on cores shared
+               # with other work a spinning rank starves the one it waits for
+               OMPI_MCA_mpi_yield_when_idle="1")
     load0 = os.getloadavg()[0]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = _time.perf_counter()
