@@ -75,7 +75,7 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, what: s
             # kill, the cluster closing) would only repeat them
             cluster = distributed.LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                                dashboard_address=":0", silence_logs=logging.ERROR,
-                                               env=dict(WORKER_ENV))
+                                               env=dict(WORKER_ENV), preload=["quasistatic._worker_preload"])
             stack.callback(_quietly, cluster.close)
             client = distributed.Client(cluster, set_as_default=False)
             stack.callback(_quietly, client.close)

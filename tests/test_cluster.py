@@ -160,7 +160,10 @@ def test_an_unanswered_scheduler_is_a_clear_error_within_10_s(tmp_path, capsys):
 # ------------------------------------------------------------------ faults on a LocalCluster
 def test_ctrl_c_then_the_same_command_finishes_with_the_same_packings(serial, tmp_path):
     d = tmp_path / "int"
-    p = _study(d, "--workers", "2", start_new_session=True)
+    # SIGINT restored to its default in the child: a test run started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and Python then keeps ignoring it
+    p = _study(d, "--workers", "2", start_new_session=True,
+               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for(lambda: len(_worker_processes(p.pid)) == 2, 60, "two worker processes", p)
     workers = _worker_processes(p.pid)
     _wait_for(lambda: _mid_task(d), 60, "checkpoint", p)
