@@ -152,8 +152,11 @@ def elastic_tensor(st, *, tolerance: float = ITERATIVE_TOLERANCE, max_iterations
         pmat = a
     else:  # multigrid on ½ (K_r + K_rᵀ), Krylov on K_r itself
         pmat = a.copy()
-        pmat.axpy(1.0, a.transpose(), structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        transposed = a.transpose(PETSc.Mat())  # into a new matrix: without one, petsc4py transposes a in place
+        # the patterns of K_r and K_rᵀ may differ by entries that cancelled exactly
+        pmat.axpy(1.0, transposed, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
         pmat.scale(0.5)
+        transposed.destroy()
     vectors = []
     for col in _orthonormal(comm, near).T:
         v = a.createVecRight()

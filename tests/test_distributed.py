@@ -84,24 +84,33 @@ def _petsc_ready() -> str | None:
     return None
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(_petsc_ready() is not None, reason=str(_petsc_ready()))
-@pytest.mark.parametrize("ranks", [1, 2])
-def test_petsc_under_mpirun_equals_cholmod(tmp_path, ranks):
-    """``mpirun -n K quasistatic moduli F --solver petsc --json``: C to 1e-6 of the direct solve."""
+@pytest.fixture(scope="module")
+def d_file(tmp_path_factory):
     from quasistatic.io import save
     from quasistatic.md import prepare_state
 
     pk = prepare_state("D", n=400, pressure=1e4, seed=5, progress=False)
-    f = tmp_path / "d.h5"
+    f = tmp_path_factory.mktemp("petsc") / "d.h5"
     save(f, pk)
+    return pk, f
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(_petsc_ready() is not None, reason=str(_petsc_ready()))
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_petsc_under_mpirun_equals_cholmod(d_file, ranks):
+    """``mpirun -n K quasistatic moduli F --solver petsc --json`` on a D state near jamming
+    (10 kPa; tangential prestress, so GMRES) at the default residual 1e-8: C within 1e-6 of
+    max |C| of CHOLMOD, B and G within 1e-6 (the error of C is ≲ residual × the condition of
+    the relaxation, ~1e2 here: the single-process CG lands 8e-8 off on this packing)."""
+    pk, f = d_file
+    ref = elastic_tensor(pk, method="cholmod")
     mpirun = ["mpirun", "-n", str(ranks)] + (["--allow-run-as-root"] if os.geteuid() == 0 else []) + ["--oversubscribe"]
     r = subprocess.run([*mpirun, sys.executable, "-m", "quasistatic", "moduli", str(f), "--solver", "petsc", "--json"],
                        capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["solver"]["ranks"] == ranks and out["solver"]["method"].startswith("petsc-")
-    ref = elastic_tensor(pk, method="cholmod")
+    assert out["solver"]["ranks"] == ranks and out["solver"]["method"] == "petsc-gmres-gamg"
     c = np.array(out["voigt"])
     assert np.abs(c - ref.voigt).max() <= 1e-6 * np.abs(ref.voigt).max()
     assert out["shear_modulus"] == pytest.approx(ref.shear_modulus, rel=1e-6)
