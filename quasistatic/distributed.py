@@ -31,6 +31,9 @@ from .errors import ConvergenceError, InputError
 from .reduction import near_null_space, reduce_dofs
 from .solver_defaults import ITERATIVE_TOLERANCE, SYMMETRY_RTOL
 
+#: GMRES (non-symmetric K_r) runs to this fraction of the requested residual (see the solve).
+GMRES_TIGHTENING = 1e-2
+
 __all__ = ["petsc_modules", "slab_owners", "LocalPart", "local_part", "elastic_tensor"]
 
 
@@ -181,12 +184,16 @@ def elastic_tensor(st, *, tolerance: float = ITERATIVE_TOLERANCE, max_iterations
     # the criterion at least as strict as the single-process one
     scale = np.sqrt(comm.allreduce(local.xi_scale**2, op=MPI.SUM) / 2.0)
     scale = np.where(scale > 0, scale, 1.0)
+    # CG minimises the energy norm of the error, on which C depends to second order; GMRES
+    # minimises the residual, and C's error is then first order in it: two more digits give
+    # GMRES the accuracy of CG at the same tolerance (tests/test_distributed.py)
+    target = tolerance if symmetric else GMRES_TIGHTENING * tolerance
     b, y = a.createVecRight(), a.createVecRight()
     sol = np.zeros((n_own, 6))
     iterations, residuals = [], []
     for k in range(6):
         b.setArray(np.ascontiguousarray(rhs[:, k]))
-        ksp.setTolerances(rtol=tolerance, atol=tolerance * float(scale[k]), max_it=max_iterations)
+        ksp.setTolerances(rtol=target, atol=target * float(scale[k]), max_it=max_iterations)
         y.set(0.0)
         ksp.solve(b, y)
         if ksp.getConvergedReason() <= 0:
