@@ -30,6 +30,7 @@ needs_lmp = pytest.mark.skipif(LMP is None, reason="LAMMPS not installed (Debian
 needs_mpi = pytest.mark.skipif(LMP is None or MPIRUN is None,
                                reason="LAMMPS or mpirun not installed (Debian packages lammps, openmpi-bin)")
 N = 100  # grains of the real runs: a few seconds each
+FAST = ["--inertia-number", "1e-2", "--dt-fraction", "0.07"]
 
 
 # ------------------------------------------------------------------ the input script
@@ -116,7 +117,7 @@ def test_unknown_quench_and_bad_ranks_refused():
 
 
 # ------------------------------------------------------------------ real LAMMPS runs
-def _check_file(path: Path, ranks: int) -> dict:
+def _check_file(path: Path, ranks: int, pressure: float = 1e4) -> dict:
     pack = io.load(path)
     md = pack.metadata
     assert md["engine"] == "lammps" and md["ranks"] == ranks
@@ -125,7 +126,7 @@ def _check_file(path: Path, ranks: int) -> dict:
     c = Settings().criteria
     rep = equilibrium_report(pack)  # our check on the state as stored
     assert rep.force_residual <= c.force and rep.torque_residual <= c.torque
-    assert abs(rep.pressure / 1e4 - 1.0) <= c.pressure
+    assert abs(rep.pressure / pressure - 1.0) <= c.pressure
     assert md["residuals"]["kinetic"] <= c.kinetic
     assert pack.contact_forces is not None and pack.material.law.mu == 0.3
     assert not set(md) & set(FORMER_NAMES), "metadata under former names (docs/concepts.md glossary)"
@@ -138,7 +139,8 @@ def d_state(tmp_path_factory):
     if LMP is None:
         pytest.skip("LAMMPS not installed (Debian package lammps)")
     out = tmp_path_factory.mktemp("lammps") / "D.h5"
-    assert main(["prepare", "--engine", "lammps", "--state", "D", "--n", str(N), "--seed", "1", "--quiet",
+    # a faster dense compaction and a longer step than the defaults: 27 000 steps instead of 137 000
+    assert main(["prepare", "--engine", "lammps", "--state", "D", "--n", str(N), "--seed", "1", *FAST, "--quiet",
                  "-o", str(out)]) == 0
     return out
 
@@ -147,11 +149,23 @@ def d_state(tmp_path_factory):
 def test_real_lammps_d_one_rank(d_state):
     md = _check_file(d_state, 1)
     assert 0.55 < md["packing_fraction"] < 0.62
+    assert md["settings"]["inertia"] == 1e-2 and md["settings"]["dt_fraction"] == 0.07  # honoured, recorded
     assert not [p for p in d_state.parent.iterdir() if p.name.startswith(".")], "run folder left behind"
 
 
 @needs_mpi
-def test_real_lammps_d_two_ranks(tmp_path):
+def test_real_lammps_d_two_ranks(d_state, tmp_path):
+    """State D relaxed again at its pressure on 2 ranks (its springs restart at zero): a few
+    thousand steps, where a whole preparation takes ~1e5, each paying the ranks' exchanges."""
+    out = tmp_path / "D2.h5"
+    assert main(["compress", str(d_state), "--engine", "lammps", "--ranks", "2", "--pressures", "1e4", "--quiet",
+                 "-o", str(out)]) == 0
+    _check_file(out, 2)
+
+
+@needs_mpi
+@pytest.mark.slow
+def test_real_lammps_prepare_two_ranks(tmp_path):
     out = tmp_path / "D2.h5"
     assert main(["prepare", "--engine", "lammps", "--ranks", "2", "--state", "D", "--n", str(N), "--seed", "2",
                  "--quiet", "-o", str(out)]) == 0
@@ -178,7 +192,7 @@ def test_real_lammps_step_cap(tmp_path, capsys):
     assert main(["prepare", "--engine", "lammps", "--state", "D", "--n", "50", "--max-inertial-times", "0.5",
                  "--quiet", "-o", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "hit its step cap" in err and "STEPCAP stage 1" in err
+    assert "hit its step cap at step" in err and err.rstrip().splitlines()[-1].startswith("STEPCAP stage 1 step")
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
@@ -242,6 +256,31 @@ def test_fake_lmp_no_final_state(tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", f"{bin_}{os.pathsep}{os.environ['PATH']}")
     with pytest.raises(LammpsError, match="without writing final.dump"):
         L.prepare_state("D", n=50, progress=False, workdir=tmp_path / "work")
+
+
+def test_killed_run_leaves_nothing(tmp_path):
+    """SIGTERM to a prepare whose LAMMPS runs: LAMMPS stopped, no output, no run folder."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    bin_ = tmp_path / "bin"
+    bin_.mkdir()
+    _fake_lmp(bin_, "echo started > started\nexec sleep 60\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    env = dict(os.environ, PATH=f"{bin_}{os.pathsep}{os.environ['PATH']}")
+    proc = subprocess.Popen([sys.executable, "-m", "quasistatic", "prepare", "--engine", "lammps", "--n", "50",
+                             "--quiet", "-o", str(work / "D.h5")], env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not list(work.glob(".lammps-run-*/started")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert list(work.glob(".lammps-run-*/started")), "the fake LAMMPS did not start"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err, err
+    assert not list(work.iterdir()), list(work.iterdir())
 
 
 def test_missing_binaries(tmp_path, capsys, monkeypatch):

@@ -53,10 +53,13 @@ import os
 import re
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time as _time
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -442,12 +445,60 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
     load0 = os.getloadavg()[0]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = _time.perf_counter()
-    screen = []
     try:
         proc = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env=env)
     except OSError as exc:
         raise LammpsError(f"cannot start LAMMPS ({' '.join(cmd)}): {exc}", reason="start") from None
+    try:
+        with _terminate_as_interrupt():
+            screen, stopped = _follow(proc, progress, wall_limit, t0)
+    except BaseException:
+        # interrupted (Ctrl-C, SIGTERM) or failed while following: stop LAMMPS, then let the
+        # caller remove the run folder
+        proc.terminate()  # mpirun passes it on to its ranks (a SIGKILL it could not)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        raise
+    rc = proc.wait()
+    wall = _time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    logf = folder / "log.lammps"
+    log = logf.read_text(errors="replace") if logf.exists() else ""
+    text_out = log if log.strip() else "".join(screen)
+    if stopped:
+        raise LammpsError(f"LAMMPS stopped after {wall:.0f} s, past the wall-time limit of {wall_limit:g} s; "
+                          "last lines of the log:\n" + log_tail(text_out), reason="wall_limit",
+                          log_tail=log_tail(text_out))
+    if rc != 0:
+        extra = "" if log.strip() else " (no log.lammps written)"
+        raise LammpsError(f"LAMMPS exited with status {rc}{extra}; last lines of its output:\n"
+                          + log_tail(_merge(log, screen)), reason="exit", log_tail=log_tail(_merge(log, screen)))
+    ver = re.search(r"^LAMMPS \((.*)\)", text_out, re.M)
+    run = LammpsRun(folder, text_out, ver.group(1) if ver else "unknown", ranks, cpu, wall,
+                    (load0, os.getloadavg()[0]))
+    m = re.search(r"^STEPCAP stage (\d+) step (\d+)(.*)$", text_out, re.M)
+    if m:
+        tail = log_tail(text_out[:m.end()])  # up to the cap (what follows is the dump of the state there)
+        err = LammpsError(f"LAMMPS stage {m.group(1)} hit its step cap at step {m.group(2)} without meeting the "
+                          f"criteria ({m.group(3).strip()}); raise --max-inertial-times; the log up to the cap:\n"
+                          + tail, reason="step_cap", log_tail=tail)
+        err.run = run  # times and log of the run that hit the cap (its state: capped.dump, .local)
+        raise err
+    if "FINISHED" not in text_out:
+        raise LammpsError("LAMMPS ended without finishing its script; last lines of the log:\n" + log_tail(text_out),
+                          reason="incomplete", log_tail=log_tail(text_out))
+    return run
+
+
+def _follow(proc, progress, wall_limit, t0) -> tuple[list, bool]:
+    """Read LAMMPS's screen output to its end: one status line to ``progress`` every few
+    seconds; terminate it past ``wall_limit`` seconds.  (lines, stopped)."""
+    screen = []
     last = -math.inf
     target = None
     stopped = False
@@ -470,35 +521,25 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
             progress.note(f"[lammps {now - progress._t0:7.1f}s] step {parts[0]:>9s}  P/P*={pr}  "
                           f"Phi={v['phi']:.5f}  |F|res={v['Fres']:8.2e}  |T|res={v['Tres']:8.2e}  "
                           f"Ek/Eel={v['Kin']:8.1e}")
-    rc = proc.wait()
-    wall = _time.perf_counter() - t0
-    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-    logf = folder / "log.lammps"
-    log = logf.read_text(errors="replace") if logf.exists() else ""
-    text_out = log if log.strip() else "".join(screen)
-    if stopped:
-        raise LammpsError(f"LAMMPS stopped after {wall:.0f} s, past the wall-time limit of {wall_limit:g} s; "
-                          "last lines of the log:\n" + log_tail(text_out), reason="wall_limit",
-                          log_tail=log_tail(text_out))
-    if rc != 0:
-        extra = "" if log.strip() else " (no log.lammps written)"
-        raise LammpsError(f"LAMMPS exited with status {rc}{extra}; last lines of its output:\n"
-                          + log_tail(_merge(log, screen)), reason="exit", log_tail=log_tail(_merge(log, screen)))
-    ver = re.search(r"^LAMMPS \((.*)\)", text_out, re.M)
-    run = LammpsRun(folder, text_out, ver.group(1) if ver else "unknown", ranks, cpu, wall,
-                    (load0, os.getloadavg()[0]))
-    m = re.search(r"^STEPCAP stage (\d+) step (\d+)(.*)$", text_out, re.M)
-    if m:
-        err = LammpsError(f"LAMMPS stage {m.group(1)} hit its step cap at step {m.group(2)} without meeting the "
-                          f"criteria ({m.group(3).strip()}); raise --max-inertial-times; last lines of the log:\n"
-                          + log_tail(text_out), reason="step_cap", log_tail=log_tail(text_out))
-        err.run = run  # times and log of the run that hit the cap (its state: capped.dump, .local)
-        raise err
-    if "FINISHED" not in text_out:
-        raise LammpsError("LAMMPS ended without finishing its script; last lines of the log:\n" + log_tail(text_out),
-                          reason="incomplete", log_tail=log_tail(text_out))
-    return run
+    return screen, stopped
+
+
+@contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM raised as KeyboardInterrupt while LAMMPS runs (main thread only), so that the
+    run is stopped and its folder removed rather than left behind by a killed Python."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _merge(log: str, screen: list) -> str:
