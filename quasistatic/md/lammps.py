@@ -28,11 +28,13 @@ What the script does (every number from :class:`~quasistatic.md.Settings` and th
 * The relaxation (FIRE has no LAMMPS counterpart for a history-dependent pair style):
   once compacted (|P/P* − 1| < 0.02, E_kin/E_el < 1e-2: our compact stop), after every
   chunk the power Σ F·v + Γ·ω is computed and, when negative, every velocity and angular
-  velocity is set to zero — FIRE's quench without its velocity mixing.  Measured at
-  N = 1000, state D (benchmarks/results/lammps_engine.md, "relaxation"): plain damped MD
-  did not reach E_kin/E_el < 1e-8 in 1e6 steps, nor with LAMMPS's tangential damping equal
-  to the normal one; the power quench reaches every criterion (``QUENCH``, default
-  ``"power"``); ``fix viscous`` (``"viscous"``) is kept as the measured alternative.
+  velocity is set to zero — FIRE's quench without its velocity mixing.  Measured on the
+  same D gas at N = 1000 (benchmarks/results/lammps_engine.md, "Relaxation"; plain damped
+  MD: md_lammps_compaction.md): plain damped MD did not reach E_kin/E_el < 1e-8 in 1e6
+  steps, with or without LAMMPS's tangential damping; the power quench met all our criteria
+  in 148 900 steps (39 CPU s), 13 700 of them after the compaction; with tangential damping
+  added, 164 350 (43 s); ``fix viscous`` had not at its 400 000-step cap.  So ``QUENCH`` =
+  ``"power"`` without tangential damping: the fastest, and our damping exactly.
 * The script stops when its own estimates of our criteria hold (max |ΣF| and |ΣΓ| over
   grains with ≥ 2 contacts, |P/P* − 1| from the contact virial, E_kin over a lower bound of
   the stored energy: each at least as strict as ours) and prints ``STEPCAP`` when its loop
@@ -55,7 +57,6 @@ import resource
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time as _time
@@ -240,7 +241,7 @@ def lammps_input(stages, law, diameter: float, density: float, settings, *, data
            "compute ptot all pressure thermo_temp", "variable Ptot equal c_ptot",
            f"variable Baff equal (c_nc/2)*2*{law.e_star!r}*sqrt({0.25 * d!r}*v_hm)*{d!r}^2/(9*vol)",
            "variable tfl equal 2*vol^(1.0/3.0)*sqrt(mass(all)/vol/(v_Baff+1e-30))"]
-    out += _stage_variables(s0, settings)
+    out += _stage_variables(s0)
     out += ["variable tau equal v_tset*(v_tset>=v_tfl)+v_tfl*(v_tfl>v_tset)",
             f"variable cap equal (v_phi<{settings.phi_dense!r})*v_rgas+(v_phi>={settings.phi_dense!r})*v_rdense",
             "variable r0 equal (v_Ptot-v_Pt)/(3*(v_Baff+1e-30)*v_tau)",
@@ -253,23 +254,23 @@ def lammps_input(stages, law, diameter: float, density: float, settings, *, data
     n_chunks = max(1, int(math.ceil(max_steps / CHUNK)))
     for k, st in enumerate(stages, 1):
         out += _stage_block(k, st, stages[k - 2] if k > 1 else None, law, history, tangential_damping,
-                            n_chunks, quench, m, seed, d, density)
+                            n_chunks, quench, m, seed)
     out += ["label finish", 'print "FINISHED"', ""]
     return "\n".join(out)
 
 
-def _stage_variables(st: Stage, settings) -> list[str]:
+def _stage_variables(st: Stage) -> list[str]:
     return [f"variable Pt equal {st.pressure!r}", f"variable rgas equal {st.rate_gas!r}",
             f"variable rdense equal {st.rate_dense!r}", f"variable tset equal {st.tau!r}",
             f"variable farP equal {st.far_pressure!r}"]
 
 
 def _stage_block(k: int, st: Stage, prev: Stage | None, law, history: bool, td: float, n_chunks: int,
-                 quench: str, m: float, seed: int, d: float, density: float) -> list[str]:
+                 quench: str, m: float, seed: int) -> list[str]:
     out = [f"# ---- stage {k}: {st.name} (P* = {st.pressure:g} Pa, mu = {st.mu:g})",
            f"print 'STAGE {k} Pt {st.pressure!r}'"]
     if prev is not None:
-        out += ["unfix def"] + _stage_variables(st, None)
+        out += ["unfix def"] + _stage_variables(st)
     if st.mix > 0:
         # state C: homothety (all contacts open), frictionless undamped collisions at constant
         # volume from random velocities of r.m.s. speed mix_speed, then at rest
@@ -840,6 +841,3 @@ def lammps_version(lmp: str | None = None) -> str | None:
 
 __all__ = ["prepare_state", "compress_isotropic", "lammps_input", "run_lammps", "check_state", "QUENCH",
            "QUENCHES", "CHUNK", "LammpsRun", "find_executables", "tsuji_restitution", "zeta_restitution"]
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit("use quasistatic prepare --engine lammps")
