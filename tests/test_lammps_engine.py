@@ -116,6 +116,22 @@ def test_unknown_quench_and_bad_ranks_refused():
             L.check_ranks(bad)
 
 
+def test_compress_refuses_what_the_recipe_cannot_run():
+    from dataclasses import replace
+
+    from quasistatic.lattices import lattice
+    from quasistatic.laws import Linear
+
+    pack = lattice("fcc", 2, 1e-3, 1e-4)
+    with pytest.raises(InputError, match="equal spheres only"):
+        L.compress_isotropic(replace(pack, radii=pack.radii * (1.0 + 0.01 * (pack.radii > 0).cumsum() / pack.n)),
+                             [1e5], progress=False)
+    with pytest.raises(InputError, match="Hertz–Mindlin contacts"):
+        L.compress_isotropic(pack.with_material(pack.material.with_law(Linear(1e5))), [1e5], progress=False)
+    with pytest.raises(InputError, match="Hertz–Mindlin contacts"):
+        L.prepare_state("D", n=50, material=pack.material.with_law(Linear(1e5)), progress=False)
+
+
 # ------------------------------------------------------------------ real LAMMPS runs
 def _check_file(path: Path, ranks: int, pressure: float = 1e4) -> dict:
     pack = io.load(path)
