@@ -182,6 +182,25 @@ def _row(r: dict) -> str:
             f"yes | {load} |")
 
 
+def _ranges(runs: list) -> list[str]:
+    """Each finished state against the ranges our engine's states meet at N = 4000
+    (benchmarks/md_validation.py, the issue's ranges)."""
+    from md_validation import RANGES
+
+    out = []
+    for r in runs:
+        if r.get("outcome") != "equilibrium" or r["state"] not in RANGES:
+            continue
+        pr, zr = RANGES[r["state"]]
+        ok = [(pr is None or pr[0] <= r["packing_fraction"] <= pr[1]), zr[0] <= r["coordination_backbone"] <= zr[1]]
+        prs = f"Φ = {r['packing_fraction']:.4f} in [{pr[0]}, {pr[1]}]: {'yes' if ok[0] else 'no'}" if pr else ""
+        out.append(f"* {r['code']} {r['state']} (N = {r['n']}): {prs}{'; ' if prs else ''}"
+                   f"z* = {r['coordination_backbone']:.3f} in [{zr[0]}, {zr[1]}]: {'yes' if ok[1] else 'no'}")
+    if out:
+        out = ["", "Against the ranges of the states at N = 4000 (benchmarks/md_validation.py):", ""] + out
+    return out
+
+
 def _f(x, spec):
     return "-" if x is None else format(x, spec)
 
@@ -226,6 +245,7 @@ def markdown(doc: dict) -> str:
         ns = {r["n"] for r in sel}
         ours = [r for r in runs if r["code"] == "quasistatic" and r["n"] in ns]
         lines += ["", title, ""] + HEAD + [_row(r) for r in sel + ours]
+        lines += _ranges(sel + ours)
         for e in doc.get("estimates", []):
             if e["n"] in ns:
                 lines += ["", f"Ours at N = {e['n']} (not run: an estimate): {e['cpu_s']:.0f} CPU s — {e['basis']}."]
