@@ -730,7 +730,7 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
             "coordination_backbone": res["coordination_backbone"], "rattler_fraction": res["rattler_fraction"],
             "residuals": {k: res[k] for k in ("force", "torque", "pressure", "kinetic")},
             "criteria": s.to_dict()["criteria"]}
-    pack = replace(pack, metadata={**pack.metadata, **meta})
+    pack = replace(pack, metadata=meta)  # the loader's source (files of the removed run folder) dropped
     _judge(pack, res, s, f"LAMMPS state {state}")
     log = _log_arrays(lr.log, [st.pressure for st in stages])
     if return_run:
@@ -814,7 +814,7 @@ def compress_isotropic(packing, pressures, *, settings=None, ranks: int = 1, lmp
                 "coordination_backbone": res["coordination_backbone"], "rattler_fraction": res["rattler_fraction"],
                 "residuals": {q: res[q] for q in ("force", "torque", "pressure", "kinetic")},
                 "criteria": s.to_dict()["criteria"]}
-        pk = replace(pk, metadata={**pk.metadata, **meta})
+        pk = replace(pk, metadata=meta)
         try:
             _judge(pk, res, s, f"LAMMPS compression to {p:g} Pa")
         except ConvergenceError as e:
