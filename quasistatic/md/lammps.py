@@ -446,17 +446,20 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
     load0 = os.getloadavg()[0]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = _time.perf_counter()
+    proc = None
     try:
-        proc = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env=env)
-    except OSError as exc:
-        raise LammpsError(f"cannot start LAMMPS ({' '.join(cmd)}): {exc}", reason="start") from None
-    try:
-        with _terminate_as_interrupt():
+        with _terminate_as_interrupt():  # from before the start: a signal never finds LAMMPS unwatched
+            try:
+                proc = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        text=True, env=env)
+            except OSError as exc:
+                raise LammpsError(f"cannot start LAMMPS ({' '.join(cmd)}): {exc}", reason="start") from None
             screen, stopped = _follow(proc, progress, wall_limit, t0)
     except BaseException:
         # interrupted (Ctrl-C, SIGTERM) or failed while following: stop LAMMPS, then let the
         # caller remove the run folder
+        if proc is None:
+            raise
         proc.terminate()  # mpirun passes it on to its ranks (a SIGKILL it could not)
         try:
             proc.wait(timeout=10)
