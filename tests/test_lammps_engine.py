@@ -166,6 +166,11 @@ def test_real_lammps_d_one_rank(d_state):
     md = _check_file(d_state, 1)
     assert 0.55 < md["packing_fraction"] < 0.62
     assert md["settings"]["inertia"] == 1e-2 and md["settings"]["dt_fraction"] == 0.07  # honoured, recorded
+    log = io.load_log(d_state)  # the thermo history under our /log names
+    assert len(log["step"]) > 10 and log["step"][-1] <= md["steps"]
+    assert abs(log["p_ratio"][-1] - 1.0) < 1e-3 and log["packing_fraction"][-1] == pytest.approx(
+        md["packing_fraction"], abs=1e-3)
+    assert "pair_style granular" in io.load_results(d_state)["lammps"]["input"]
     assert not [p for p in d_state.parent.iterdir() if p.name.startswith(".")], "run folder left behind"
 
 
