@@ -2,6 +2,7 @@
 
 Usage:
     .venv/bin/python benchmarks/lammps_engine.py relaxation [--n 1000] [--methods power,viscous,power+td]
+        [--states D] [--max-steps 400000]
     .venv/bin/python benchmarks/lammps_engine.py validate --states A,D --n 4000 [--ranks 1]
         [--ours-from /work/study4000]
     .venv/bin/python benchmarks/lammps_engine.py big --n 32000 --ranks 2 [--deadline 22:15]
@@ -170,6 +171,8 @@ def _row(r: dict) -> str:
         last = r.get("last") or {}
         what = {"wall_limit": "stopped at the deadline", "step_cap": "step cap", "exit": "LAMMPS error",
                 "not_our_criteria": "missed our criteria"}.get(r.get("outcome"), r.get("outcome"))
+        if r.get("outcome") == "exit" and "exited with status -15" in r.get("message", ""):
+            what = "stopped by hand (SIGTERM to LAMMPS): not converged"
         cpu = f"{r['cpu_s']:.0f}" if r.get("cpu_s") is not None else "-"
         return (f"| {code} | {r['state']} | {r['n']} | {r.get('ranks', 1)} | {r.get('method', '-')} | {cpu} | {wall} | "
                 f"{last.get('step', '-')} | {_f(last.get('packing_fraction'), '.4f')} | - | "
@@ -222,15 +225,15 @@ def markdown(doc: dict) -> str:
     runs = doc["runs"]
     rel = [r for r in runs if r.get("purpose") == "relaxation"]
     if rel:
-        lines += ["## Relaxation: which quench reaches our criteria fastest (state D, LAMMPS, 1 rank)", "",
+        lines += ["## Relaxation: which quench reaches our criteria fastest (LAMMPS, 1 rank)", "",
                   "power: every 50 steps after the compaction, all velocities and angular velocities zeroed when "
                   "Σ F·v + Γ·ω < 0; +td: LAMMPS's tangential damping equal to the normal one; viscous: `fix "
                   "viscous` with damping time half the cell's sound-crossing time; none: plain damped MD.", ""] + HEAD
         lines += [_row(r) for r in rel]
-        parts = [f"{r['method']}: compacted at step {r['compacted_step']}, then {r['steps'] - r['compacted_step']} "
+        parts = [f"{r['state']} {r['method']}: compacted at step {r['compacted_step']}, then {r['steps'] - r['compacted_step']} "
                  f"steps to our criteria ({r['cpu_s'] * (r['steps'] - r['compacted_step']) / r['steps']:.0f} CPU s "
                  "in proportion)" for r in rel if r.get("compacted_step") and r.get("outcome") == "equilibrium"]
-        parts += [f"{r['method']}: not there at its cap of {r['last']['step']} steps" for r in rel
+        parts += [f"{r['state']} {r['method']}: not there at its cap of {r['last']['step']} steps" for r in rel
                   if r.get("outcome") == "step_cap" and r.get("last")]
         if parts:
             lines += ["", "The relaxation alone (the compaction, the same rule for all, ends when |P/P* − 1| < 0.02 "
@@ -300,13 +303,15 @@ def main(argv=None) -> int:
     ap.add_argument("--lmp", default=None)
     ap.add_argument("--out", default=str(RESULTS / "lammps_engine"))
     args = ap.parse_args(argv)
+    args.states_given = any(a == "--states" or a.startswith("--states=") for a in (argv or sys.argv[1:]))
     out = Path(args.out)
     runs_file = out.parent / (out.name + "_runs.jsonl")
     recs = []
     if args.what == "relaxation":
         for meth in [x.strip() for x in args.methods.split(",") if x.strip()]:
-            recs.append(run_lammps("D", args.n or 1000, args.ranks or 1, meth, "relaxation", args.deadline,
-                                   args.max_steps, args.lmp))
+            for st in [x.strip().upper() for x in (args.states if args.states_given else "D").split(",")]:
+                recs.append(run_lammps(st, args.n or 1000, args.ranks or 1, meth, "relaxation", args.deadline,
+                                       args.max_steps, args.lmp))
             _append(runs_file, recs[-1])
     elif args.what == "validate":
         for st in [x.strip().upper() for x in args.states.split(",") if x.strip()]:
