@@ -2,6 +2,7 @@
 
 Usage:
     .venv/bin/python benchmarks/lammps_engine.py relaxation [--n 1000] [--methods power,viscous,power+td]
+        [--states D] [--max-steps 400000]
     .venv/bin/python benchmarks/lammps_engine.py validate --states A,D --n 4000 [--ranks 1]
         [--ours-from /work/study4000]
     .venv/bin/python benchmarks/lammps_engine.py big --n 32000 --ranks 2 [--deadline 22:15]
@@ -170,6 +171,8 @@ def _row(r: dict) -> str:
         last = r.get("last") or {}
         what = {"wall_limit": "stopped at the deadline", "step_cap": "step cap", "exit": "LAMMPS error",
                 "not_our_criteria": "missed our criteria"}.get(r.get("outcome"), r.get("outcome"))
+        if r.get("outcome") == "exit" and "exited with status -15" in r.get("message", ""):
+            what = "stopped by hand (SIGTERM to LAMMPS): not converged"
         cpu = f"{r['cpu_s']:.0f}" if r.get("cpu_s") is not None else "-"
         return (f"| {code} | {r['state']} | {r['n']} | {r.get('ranks', 1)} | {r.get('method', '-')} | {cpu} | {wall} | "
                 f"{last.get('step', '-')} | {_f(last.get('packing_fraction'), '.4f')} | - | "
@@ -180,6 +183,25 @@ def _row(r: dict) -> str:
             f"{wall} | {r['steps']} | {r['packing_fraction']:.4f} | {r['coordination_backbone']:.3f} | "
             f"{res['force']:.1e} | {res['torque']:.1e} | {res['pressure']:.1e} | {res['kinetic']:.1e} | "
             f"yes | {load} |")
+
+
+def _ranges(runs: list) -> list[str]:
+    """Each finished state against the ranges our engine's states meet at N = 4000
+    (benchmarks/md_validation.py, the issue's ranges)."""
+    from md_validation import RANGES
+
+    out = []
+    for r in runs:
+        if r.get("outcome") != "equilibrium" or r["state"] not in RANGES:
+            continue
+        pr, zr = RANGES[r["state"]]
+        ok = [(pr is None or pr[0] <= r["packing_fraction"] <= pr[1]), zr[0] <= r["coordination_backbone"] <= zr[1]]
+        prs = f"Φ = {r['packing_fraction']:.4f} in [{pr[0]}, {pr[1]}]: {'yes' if ok[0] else 'no'}" if pr else ""
+        out.append(f"* {r['code']} {r['state']} (N = {r['n']}): {prs}{'; ' if prs else ''}"
+                   f"z* = {r['coordination_backbone']:.3f} in [{zr[0]}, {zr[1]}]: {'yes' if ok[1] else 'no'}")
+    if out:
+        out = ["", "Against the ranges of the states at N = 4000 (benchmarks/md_validation.py):", ""] + out
+    return out
 
 
 def _f(x, spec):
@@ -203,15 +225,15 @@ def markdown(doc: dict) -> str:
     runs = doc["runs"]
     rel = [r for r in runs if r.get("purpose") == "relaxation"]
     if rel:
-        lines += ["## Relaxation: which quench reaches our criteria fastest (state D, LAMMPS, 1 rank)", "",
+        lines += ["## Relaxation: which quench reaches our criteria fastest (LAMMPS, 1 rank)", "",
                   "power: every 50 steps after the compaction, all velocities and angular velocities zeroed when "
                   "Σ F·v + Γ·ω < 0; +td: LAMMPS's tangential damping equal to the normal one; viscous: `fix "
                   "viscous` with damping time half the cell's sound-crossing time; none: plain damped MD.", ""] + HEAD
         lines += [_row(r) for r in rel]
-        parts = [f"{r['method']}: compacted at step {r['compacted_step']}, then {r['steps'] - r['compacted_step']} "
+        parts = [f"{r['state']} {r['method']}: compacted at step {r['compacted_step']}, then {r['steps'] - r['compacted_step']} "
                  f"steps to our criteria ({r['cpu_s'] * (r['steps'] - r['compacted_step']) / r['steps']:.0f} CPU s "
                  "in proportion)" for r in rel if r.get("compacted_step") and r.get("outcome") == "equilibrium"]
-        parts += [f"{r['method']}: not there at its cap of {r['last']['step']} steps" for r in rel
+        parts += [f"{r['state']} {r['method']}: not there at its cap of {r['last']['step']} steps" for r in rel
                   if r.get("outcome") == "step_cap" and r.get("last")]
         if parts:
             lines += ["", "The relaxation alone (the compaction, the same rule for all, ends when |P/P* − 1| < 0.02 "
@@ -226,6 +248,7 @@ def markdown(doc: dict) -> str:
         ns = {r["n"] for r in sel}
         ours = [r for r in runs if r["code"] == "quasistatic" and r["n"] in ns]
         lines += ["", title, ""] + HEAD + [_row(r) for r in sel + ours]
+        lines += _ranges(sel + ours)
         for e in doc.get("estimates", []):
             if e["n"] in ns:
                 lines += ["", f"Ours at N = {e['n']} (not run: an estimate): {e['cpu_s']:.0f} CPU s — {e['basis']}."]
@@ -280,13 +303,15 @@ def main(argv=None) -> int:
     ap.add_argument("--lmp", default=None)
     ap.add_argument("--out", default=str(RESULTS / "lammps_engine"))
     args = ap.parse_args(argv)
+    args.states_given = any(a == "--states" or a.startswith("--states=") for a in (argv or sys.argv[1:]))
     out = Path(args.out)
     runs_file = out.parent / (out.name + "_runs.jsonl")
     recs = []
     if args.what == "relaxation":
         for meth in [x.strip() for x in args.methods.split(",") if x.strip()]:
-            recs.append(run_lammps("D", args.n or 1000, args.ranks or 1, meth, "relaxation", args.deadline,
-                                   args.max_steps, args.lmp))
+            for st in [x.strip().upper() for x in (args.states if args.states_given else "D").split(",")]:
+                recs.append(run_lammps(st, args.n or 1000, args.ranks or 1, meth, "relaxation", args.deadline,
+                                       args.max_steps, args.lmp))
             _append(runs_file, recs[-1])
     elif args.what == "validate":
         for st in [x.strip().upper() for x in args.states.split(",") if x.strip()]:

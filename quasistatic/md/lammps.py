@@ -28,11 +28,13 @@ What the script does (every number from :class:`~quasistatic.md.Settings` and th
 * The relaxation (FIRE has no LAMMPS counterpart for a history-dependent pair style):
   once compacted (|P/P* − 1| < 0.02, E_kin/E_el < 1e-2: our compact stop), after every
   chunk the power Σ F·v + Γ·ω is computed and, when negative, every velocity and angular
-  velocity is set to zero — FIRE's quench without its velocity mixing.  Measured at
-  N = 1000, state D (benchmarks/results/lammps_engine.md, "relaxation"): plain damped MD
-  did not reach E_kin/E_el < 1e-8 in 1e6 steps, nor with LAMMPS's tangential damping equal
-  to the normal one; the power quench reaches every criterion (``QUENCH``, default
-  ``"power"``); ``fix viscous`` (``"viscous"``) is kept as the measured alternative.
+  velocity is set to zero — FIRE's quench without its velocity mixing.  Measured on the
+  same D gas at N = 1000 (benchmarks/results/lammps_engine.md, "Relaxation"; plain damped
+  MD: md_lammps_compaction.md): plain damped MD did not reach E_kin/E_el < 1e-8 in 1e6
+  steps, with or without LAMMPS's tangential damping; the power quench met all our criteria
+  in 148 900 steps (39 CPU s), 13 700 of them after the compaction; with tangential damping
+  added, 164 350 (43 s); ``fix viscous`` had not at its 400 000-step cap.  So ``QUENCH`` =
+  ``"power"`` without tangential damping: the fastest, and our damping exactly.
 * The script stops when its own estimates of our criteria hold (max |ΣF| and |ΣΓ| over
   grains with ≥ 2 contacts, |P/P* − 1| from the contact virial, E_kin over a lower bound of
   the stored energy: each at least as strict as ours) and prints ``STEPCAP`` when its loop
@@ -53,10 +55,12 @@ import os
 import re
 import resource
 import shutil
+import signal
 import subprocess
-import sys
 import tempfile
+import threading
 import time as _time
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -237,7 +241,7 @@ def lammps_input(stages, law, diameter: float, density: float, settings, *, data
            "compute ptot all pressure thermo_temp", "variable Ptot equal c_ptot",
            f"variable Baff equal (c_nc/2)*2*{law.e_star!r}*sqrt({0.25 * d!r}*v_hm)*{d!r}^2/(9*vol)",
            "variable tfl equal 2*vol^(1.0/3.0)*sqrt(mass(all)/vol/(v_Baff+1e-30))"]
-    out += _stage_variables(s0, settings)
+    out += _stage_variables(s0)
     out += ["variable tau equal v_tset*(v_tset>=v_tfl)+v_tfl*(v_tfl>v_tset)",
             f"variable cap equal (v_phi<{settings.phi_dense!r})*v_rgas+(v_phi>={settings.phi_dense!r})*v_rdense",
             "variable r0 equal (v_Ptot-v_Pt)/(3*(v_Baff+1e-30)*v_tau)",
@@ -250,23 +254,23 @@ def lammps_input(stages, law, diameter: float, density: float, settings, *, data
     n_chunks = max(1, int(math.ceil(max_steps / CHUNK)))
     for k, st in enumerate(stages, 1):
         out += _stage_block(k, st, stages[k - 2] if k > 1 else None, law, history, tangential_damping,
-                            n_chunks, quench, m, seed, d, density)
+                            n_chunks, quench, m, seed)
     out += ["label finish", 'print "FINISHED"', ""]
     return "\n".join(out)
 
 
-def _stage_variables(st: Stage, settings) -> list[str]:
+def _stage_variables(st: Stage) -> list[str]:
     return [f"variable Pt equal {st.pressure!r}", f"variable rgas equal {st.rate_gas!r}",
             f"variable rdense equal {st.rate_dense!r}", f"variable tset equal {st.tau!r}",
             f"variable farP equal {st.far_pressure!r}"]
 
 
 def _stage_block(k: int, st: Stage, prev: Stage | None, law, history: bool, td: float, n_chunks: int,
-                 quench: str, m: float, seed: int, d: float, density: float) -> list[str]:
+                 quench: str, m: float, seed: int) -> list[str]:
     out = [f"# ---- stage {k}: {st.name} (P* = {st.pressure:g} Pa, mu = {st.mu:g})",
            f"print 'STAGE {k} Pt {st.pressure!r}'"]
     if prev is not None:
-        out += ["unfix def"] + _stage_variables(st, None)
+        out += ["unfix def"] + _stage_variables(st)
     if st.mix > 0:
         # state C: homothety (all contacts open), frictionless undamped collisions at constant
         # volume from random velocities of r.m.s. speed mix_speed, then at rest
@@ -442,12 +446,63 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
     load0 = os.getloadavg()[0]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = _time.perf_counter()
-    screen = []
+    proc = None
     try:
-        proc = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env=env)
-    except OSError as exc:
-        raise LammpsError(f"cannot start LAMMPS ({' '.join(cmd)}): {exc}", reason="start") from None
+        with _terminate_as_interrupt():  # from before the start: a signal never finds LAMMPS unwatched
+            try:
+                proc = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        text=True, env=env)
+            except OSError as exc:
+                raise LammpsError(f"cannot start LAMMPS ({' '.join(cmd)}): {exc}", reason="start") from None
+            screen, stopped = _follow(proc, progress, wall_limit, t0)
+    except BaseException:
+        # interrupted (Ctrl-C, SIGTERM) or failed while following: stop LAMMPS, then let the
+        # caller remove the run folder
+        if proc is None:
+            raise
+        proc.terminate()  # mpirun passes it on to its ranks (a SIGKILL it could not)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        raise
+    rc = proc.wait()
+    wall = _time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    logf = folder / "log.lammps"
+    log = logf.read_text(errors="replace") if logf.exists() else ""
+    text_out = log if log.strip() else "".join(screen)
+    if stopped:
+        raise LammpsError(f"LAMMPS stopped after {wall:.0f} s, past the wall-time limit of {wall_limit:g} s; "
+                          "last lines of the log:\n" + log_tail(text_out), reason="wall_limit",
+                          log_tail=log_tail(text_out))
+    if rc != 0:
+        extra = "" if log.strip() else " (no log.lammps written)"
+        raise LammpsError(f"LAMMPS exited with status {rc}{extra}; last lines of its output:\n"
+                          + log_tail(_merge(log, screen)), reason="exit", log_tail=log_tail(_merge(log, screen)))
+    ver = re.search(r"^LAMMPS \((.*)\)", text_out, re.M)
+    run = LammpsRun(folder, text_out, ver.group(1) if ver else "unknown", ranks, cpu, wall,
+                    (load0, os.getloadavg()[0]))
+    m = re.search(r"^STEPCAP stage (\d+) step (\d+)(.*)$", text_out, re.M)
+    if m:
+        tail = log_tail(text_out[:m.end()])  # up to the cap (what follows is the dump of the state there)
+        err = LammpsError(f"LAMMPS stage {m.group(1)} hit its step cap at step {m.group(2)} without meeting the "
+                          f"criteria ({m.group(3).strip()}); raise --max-inertial-times; the log up to the cap:\n"
+                          + tail, reason="step_cap", log_tail=tail)
+        err.run = run  # times and log of the run that hit the cap (its state: capped.dump, .local)
+        raise err
+    if "FINISHED" not in text_out:
+        raise LammpsError("LAMMPS ended without finishing its script; last lines of the log:\n" + log_tail(text_out),
+                          reason="incomplete", log_tail=log_tail(text_out))
+    return run
+
+
+def _follow(proc, progress, wall_limit, t0) -> tuple[list, bool]:
+    """Read LAMMPS's screen output to its end: one status line to ``progress`` every few
+    seconds; terminate it past ``wall_limit`` seconds.  (lines, stopped)."""
+    screen = []
     last = -math.inf
     target = None
     stopped = False
@@ -470,35 +525,25 @@ def run_lammps(text: str, folder: Path, *, ranks: int = 1, lmp: str | None = Non
             progress.note(f"[lammps {now - progress._t0:7.1f}s] step {parts[0]:>9s}  P/P*={pr}  "
                           f"Phi={v['phi']:.5f}  |F|res={v['Fres']:8.2e}  |T|res={v['Tres']:8.2e}  "
                           f"Ek/Eel={v['Kin']:8.1e}")
-    rc = proc.wait()
-    wall = _time.perf_counter() - t0
-    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-    logf = folder / "log.lammps"
-    log = logf.read_text(errors="replace") if logf.exists() else ""
-    text_out = log if log.strip() else "".join(screen)
-    if stopped:
-        raise LammpsError(f"LAMMPS stopped after {wall:.0f} s, past the wall-time limit of {wall_limit:g} s; "
-                          "last lines of the log:\n" + log_tail(text_out), reason="wall_limit",
-                          log_tail=log_tail(text_out))
-    if rc != 0:
-        extra = "" if log.strip() else " (no log.lammps written)"
-        raise LammpsError(f"LAMMPS exited with status {rc}{extra}; last lines of its output:\n"
-                          + log_tail(_merge(log, screen)), reason="exit", log_tail=log_tail(_merge(log, screen)))
-    ver = re.search(r"^LAMMPS \((.*)\)", text_out, re.M)
-    run = LammpsRun(folder, text_out, ver.group(1) if ver else "unknown", ranks, cpu, wall,
-                    (load0, os.getloadavg()[0]))
-    m = re.search(r"^STEPCAP stage (\d+) step (\d+)(.*)$", text_out, re.M)
-    if m:
-        err = LammpsError(f"LAMMPS stage {m.group(1)} hit its step cap at step {m.group(2)} without meeting the "
-                          f"criteria ({m.group(3).strip()}); raise --max-inertial-times; last lines of the log:\n"
-                          + log_tail(text_out), reason="step_cap", log_tail=log_tail(text_out))
-        err.run = run  # times and log of the run that hit the cap (its state: capped.dump, .local)
-        raise err
-    if "FINISHED" not in text_out:
-        raise LammpsError("LAMMPS ended without finishing its script; last lines of the log:\n" + log_tail(text_out),
-                          reason="incomplete", log_tail=log_tail(text_out))
-    return run
+    return screen, stopped
+
+
+@contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM raised as KeyboardInterrupt while LAMMPS runs (main thread only), so that the
+    run is stopped and its folder removed rather than left behind by a killed Python."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _merge(log: str, screen: list) -> str:
@@ -688,7 +733,7 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
             "coordination_backbone": res["coordination_backbone"], "rattler_fraction": res["rattler_fraction"],
             "residuals": {k: res[k] for k in ("force", "torque", "pressure", "kinetic")},
             "criteria": s.to_dict()["criteria"]}
-    pack = replace(pack, metadata={**pack.metadata, **meta})
+    pack = replace(pack, metadata=meta)  # the loader's source (files of the removed run folder) dropped
     _judge(pack, res, s, f"LAMMPS state {state}")
     log = _log_arrays(lr.log, [st.pressure for st in stages])
     if return_run:
@@ -772,7 +817,7 @@ def compress_isotropic(packing, pressures, *, settings=None, ranks: int = 1, lmp
                 "coordination_backbone": res["coordination_backbone"], "rattler_fraction": res["rattler_fraction"],
                 "residuals": {q: res[q] for q in ("force", "torque", "pressure", "kinetic")},
                 "criteria": s.to_dict()["criteria"]}
-        pk = replace(pk, metadata={**pk.metadata, **meta})
+        pk = replace(pk, metadata=meta)
         try:
             _judge(pk, res, s, f"LAMMPS compression to {p:g} Pa")
         except ConvergenceError as e:
@@ -799,6 +844,3 @@ def lammps_version(lmp: str | None = None) -> str | None:
 
 __all__ = ["prepare_state", "compress_isotropic", "lammps_input", "run_lammps", "check_state", "QUENCH",
            "QUENCHES", "CHUNK", "LammpsRun", "find_executables", "tsuji_restitution", "zeta_restitution"]
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit("use quasistatic prepare --engine lammps")
