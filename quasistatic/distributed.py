@@ -122,13 +122,12 @@ def elastic_tensor(st, *, tolerance: float = ITERATIVE_TOLERANCE, max_iterations
     contact arrays are shared, K and the solve are distributed.  ``tolerance``: relative
     residual of the six solves (as quasistatic.elasticity.elastic_tensor's iterative ones).
     """
-    from mpi4py import MPI
-
     from .elasticity import elastic_result
 
     if not 0.0 < tolerance < 1.0:
         raise InputError(f"tolerance must lie in (0, 1), got {tolerance:g}")
-    PETSc, comm = petsc_modules()
+    PETSc, comm = petsc_modules()  # names `make petsc` when petsc4py or mpi4py is missing
+    from mpi4py import MPI
     rank, ranks = comm.Get_rank(), comm.Get_size()
     packing = st.packing
     if len(st.contacts) == 0:

@@ -27,6 +27,7 @@ def test_require_names_the_extra(monkeypatch):
     ("matplotlib", ["texture", "{f}", "--plot", "{d}/t.png"]),
     ("numba", ["prepare", "--state", "D", "--n", "20", "-o", "{d}/p.h5"]),
     ("petsc4py", ["moduli", "{f}", "--solver", "petsc"]),
+    ("mpi4py", ["moduli", "{f}", "--solver", "petsc"]),
 ])
 def test_a_command_without_its_dependency_says_which_extra(tmp_path, module, argv):
     from quasistatic.io import save
