@@ -6,6 +6,7 @@ Usage:
     .venv/bin/python benchmarks/lammps_engine.py validate --states A,D --n 4000 [--ranks 1]
         [--ours-from /work/study4000]
     .venv/bin/python benchmarks/lammps_engine.py big --n 32000 --ranks 2 [--deadline 22:15]
+    .venv/bin/python benchmarks/lammps_engine.py partial --log LOG --states A --n 4000 [--load 4.9,3.8]
     .venv/bin/python benchmarks/lammps_engine.py report      # rebuild json/md from the recorded runs
 
 Every run goes through :func:`quasistatic.md.lammps.prepare_state` (the recipe of
@@ -105,6 +106,31 @@ def run_lammps(state: str, n: int, ranks: int, method: str = "power", purpose: s
     return rec
 
 
+def partial_run(log: Path, state: str, n: int, ranks: int, purpose: str, load: str | None) -> dict:
+    """The record of a LAMMPS run stopped by hand, from its log (kept before it was stopped):
+    the last thermo line (LAMMPS's estimates of our criteria), the compaction step, and the
+    wall seconds inside its runs (sum of the "Loop time" lines; the CPU seconds of a killed
+    run are not known)."""
+    from quasistatic.md import lammps as L
+
+    text = Path(log).read_text(errors="replace")
+    h = L.thermo_history(text)
+    last = dict(zip(L.THERMO, h[-1]))
+    cm = re.search(r"^COMPACTED stage \d+ step (\d+)", text, re.M)
+    loops = sum(float(x) for x in re.findall(r"^Loop time of (\S+) on", text, re.M))
+    ver = re.search(r"^LAMMPS \((.*)\)", text, re.M)
+    lo = [float(x) for x in load.split(",")] if load else [None, None]
+    return {"code": "lammps", "state": state, "n": n, "seed": SEED, "ranks": ranks, "method": "power",
+            "quench": "power", "tangential_damping": 0.0, "purpose": purpose, "outcome": "stopped",
+            "lammps": ver.group(1) if ver else "unknown", "log": Path(log).name,
+            "compacted_step": int(cm.group(1)) if cm else None, "wall_s": loops, "wall_field": "sum of Loop times",
+            "last": {"step": int(last["step"]), "packing_fraction": last["phi"], "force_residual": last["Fres"],
+                     "torque_residual": last["Tres"], "pressure_error": last["P"] / PRESSURE - 1.0,
+                     "kinetic": last["Kin"]},
+            "load_average_start": lo[0], "load_average_end": lo[1],
+            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def _clean(meta: dict) -> dict:
     return {k: meta[k] for k in ("steps", "packing_fraction", "coordination_backbone", "residuals", "cpu_seconds",
                                  "wall_seconds") if k in meta}
@@ -169,7 +195,8 @@ def _row(r: dict) -> str:
     wall = f"{r['wall_s']:.0f}" if r.get("wall_s") is not None else "-"
     if r.get("outcome") != "equilibrium":
         last = r.get("last") or {}
-        what = {"wall_limit": "stopped at the deadline", "step_cap": "step cap", "exit": "LAMMPS error",
+        what = {"stopped": f"stopped by hand, not converged (compacted at step {r.get('compacted_step')})",
+                "wall_limit": "stopped at the deadline", "step_cap": "step cap", "exit": "LAMMPS error",
                 "not_our_criteria": "missed our criteria"}.get(r.get("outcome"), r.get("outcome"))
         if r.get("outcome") == "exit" and "exited with status -15" in r.get("message", ""):
             what = "stopped by hand (SIGTERM to LAMMPS): not converged"
@@ -292,7 +319,10 @@ def rebuild(out: Path, lmp=None) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["relaxation", "validate", "big", "report"])
+    ap.add_argument("what", choices=["relaxation", "validate", "big", "report", "partial"])
+    ap.add_argument("--log", default=None, help="partial: the log of a LAMMPS run stopped by hand")
+    ap.add_argument("--purpose", default="validate", help="partial: the table it belongs to (validate, big)")
+    ap.add_argument("--load", default=None, metavar="START,END", help="partial: load average at start and end")
     ap.add_argument("--n", type=int, default=None)
     ap.add_argument("--states", default="A,D")
     ap.add_argument("--ranks", type=int, default=None)
@@ -321,6 +351,13 @@ def main(argv=None) -> int:
             if args.ours_from:
                 recs.append(ours_from_study(Path(args.ours_from), st))
                 _append(runs_file, recs[-1])
+    elif args.what == "partial":
+        st = [x.strip().upper() for x in args.states.split(",") if x.strip()][0]
+        recs.append(partial_run(Path(args.log), st, args.n or 4000, args.ranks or 1, args.purpose, args.load))
+        _append(runs_file, recs[-1])
+        if args.ours_from and args.purpose == "validate":
+            recs.append(ours_from_study(Path(args.ours_from), st))
+            _append(runs_file, recs[-1])
     elif args.what == "big":
         recs.append(run_lammps("D", args.n or 32000, args.ranks or 2, "power", "big", args.deadline, lmp=args.lmp))
         _append(runs_file, recs[-1])

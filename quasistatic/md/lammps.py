@@ -551,7 +551,9 @@ def _merge(log: str, screen: list) -> str:
     s = "".join(screen)
     if not log.strip():
         return s
-    extra = [x for x in s.splitlines() if x.strip() and x not in log]
+    # a set: a long run's log has millions of lines (a substring search per line would not end)
+    known = set(log.splitlines())
+    extra = [x for x in s.splitlines()[-10 * LOG_TAIL:] if x.strip() and x not in known]
     return log + ("\n" + "\n".join(extra) if extra else "")
 
 
