@@ -120,10 +120,16 @@ def partial_run(log: Path, state: str, n: int, ranks: int, purpose: str, load: s
     loops = sum(float(x) for x in re.findall(r"^Loop time of (\S+) on", text, re.M))
     ver = re.search(r"^LAMMPS \((.*)\)", text, re.M)
     lo = [float(x) for x in load.split(",")] if load else [None, None]
+    # chunks after the compaction and those ending with a negative power (a quench); each chunk
+    # prints its first and last step, the last ones are the odd rows
+    ends = h[1::2] if len(h) > 1 else h
+    after = ends[ends[:, 0] > (int(cm.group(1)) if cm else math.inf)]
+    quench = {"chunks_after_compaction": int(len(after)), "negative_power": int((after[:, 10] < 0).sum())}
     return {"code": "lammps", "state": state, "n": n, "seed": SEED, "ranks": ranks, "method": "power",
             "quench": "power", "tangential_damping": 0.0, "purpose": purpose, "outcome": "stopped",
             "lammps": ver.group(1) if ver else "unknown", "log": Path(log).name,
             "compacted_step": int(cm.group(1)) if cm else None, "wall_s": loops, "wall_field": "sum of Loop times",
+            "quench_events": quench,
             "last": {"step": int(last["step"]), "packing_fraction": last["phi"], "force_residual": last["Fres"],
                      "torque_residual": last["Tres"], "pressure_error": last["P"] / PRESSURE - 1.0,
                      "kinetic": last["Kin"]},
@@ -195,7 +201,10 @@ def _row(r: dict) -> str:
     wall = f"{r['wall_s']:.0f}" if r.get("wall_s") is not None else "-"
     if r.get("outcome") != "equilibrium":
         last = r.get("last") or {}
-        what = {"stopped": f"stopped by hand, not converged (compacted at step {r.get('compacted_step')})",
+        q = r.get("quench_events") or {}
+        what = {"stopped": f"stopped by hand, not converged (compacted at step {r.get('compacted_step')}; "
+                           f"negative power in {q.get('negative_power')} of the {q.get('chunks_after_compaction')} "
+                           "chunks since)",
                 "wall_limit": "stopped at the deadline", "step_cap": "step cap", "exit": "LAMMPS error",
                 "not_our_criteria": "missed our criteria"}.get(r.get("outcome"), r.get("outcome"))
         if r.get("outcome") == "exit" and "exited with status -15" in r.get("message", ""):
