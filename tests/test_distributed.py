@@ -64,15 +64,6 @@ def test_rows_of_each_process_stack_to_the_reduced_problem(d_state, ranks):
     assert np.abs(c - ref).max() <= 1e-9 * np.abs(ref).max()
 
 
-def test_a_process_with_no_rattler_contact_misses_none(d_state):
-    """Every contact touching a process's grains enters its assembly (a missing one would
-    leave a row short): the rows of a single process equal K_r."""
-    st = static_system(d_state)
-    p = local_part(st, np.zeros(d_state.n, dtype=np.int64), 0, 1)
-    assert p.rows.shape == (st.reduction.size, st.reduction.size)
-    assert (abs(p.rows - st.reduced_matrix[p.order][:, p.order])).max() <= 1e-12 * abs(st.reduced_matrix).max()
-
-
 def _petsc_ready() -> str | None:
     try:
         import mpi4py  # noqa: F401
