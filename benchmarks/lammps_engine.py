@@ -44,7 +44,7 @@ RESULTS = HERE / "results"
 PRESSURE = 1e4
 SEED = 1
 #: relaxation methods compared: name -> (quench, tangential damping as a factor of the normal one)
-METHODS = {"power": ("power", 0.0), "power+td": ("power", 1.0), "viscous": ("viscous", 0.0),
+METHODS = {"auto": ("auto", 0.0), "power": ("power", 0.0), "power+td": ("power", 1.0), "viscous": ("viscous", 0.0),
            "none": ("none", 0.0), "none+td": ("none", 1.0)}
 
 
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
             _append(runs_file, recs[-1])
     elif args.what == "validate":
         for st in [x.strip().upper() for x in args.states.split(",") if x.strip()]:
-            recs.append(run_lammps(st, args.n or 4000, args.ranks or 1, "power", "validate", args.deadline,
+            recs.append(run_lammps(st, args.n or 4000, args.ranks or 1, "auto", "validate", args.deadline,
                                    lmp=args.lmp))
             _append(runs_file, recs[-1])
             if args.ours_from:
@@ -368,7 +368,7 @@ def main(argv=None) -> int:
             recs.append(ours_from_study(Path(args.ours_from), st))
             _append(runs_file, recs[-1])
     elif args.what == "big":
-        recs.append(run_lammps("D", args.n or 32000, args.ranks or 2, "power", "big", args.deadline, lmp=args.lmp))
+        recs.append(run_lammps("D", args.n or 32000, args.ranks or 2, "auto", "big", args.deadline, lmp=args.lmp))
         _append(runs_file, recs[-1])
     rebuild(out, args.lmp)
     return 0

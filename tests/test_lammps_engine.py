@@ -88,6 +88,13 @@ def test_input_frictionless_and_settings_followed():
     assert m and L.tsuji_alpha(float(m.group(1))) == pytest.approx(2.0 * 0.5 * math.sqrt(1.5), rel=1e-9)
     assert float(re.search(r"^timestep (\S+)$", text, re.M).group(1)) == pytest.approx(st.dt)
     assert st.dt == pytest.approx(_script("A")[1].dt / 2.0)
+    # a frictionless stage relaxes by plain damped MD (no quench), a frictional one by the quench
+    quench_line = 'then "velocity all set 0.0 0.0 0.0" "set group all omega 0.0 0.0 0.0"'
+    assert quench_line not in text and "relaxation none" in text
+    assert quench_line in _script("D")[0]
+    law = Material.glass().law
+    forced = L.lammps_input([st], law, 1e-3, 2500.0, s, max_steps=1000, quench="power")
+    assert quench_line in forced and "relaxation power" in forced
 
 
 def test_input_state_c_mixes_then_recompresses_with_friction():

@@ -33,8 +33,12 @@ What the script does (every number from :class:`~quasistatic.md.Settings` and th
   MD: md_lammps_compaction.md): plain damped MD did not reach E_kin/E_el < 1e-8 in 1e6
   steps, with or without LAMMPS's tangential damping; the power quench met all our criteria
   in 148 900 steps (39 CPU s), 13 700 of them after the compaction; with tangential damping
-  added, 164 350 (43 s); ``fix viscous`` had not at its 400 000-step cap.  So ``QUENCH`` =
-  ``"power"`` without tangential damping: the fastest, and our damping exactly.
+  added, 164 350 (43 s); ``fix viscous`` had not at its 400 000-step cap.  So a stage with
+  friction relaxes by the power quench without tangential damping: the fastest, and our
+  damping exactly.  A frictionless stage (A's assembly) relaxes by plain damped MD: there the
+  quench interrupts the creep that settles the assembly (N = 4000: plain damping met the
+  criteria 536 350 steps after the compaction, the quench had not 1.4e6 steps after it;
+  benchmarks/results/lammps_engine.md).  ``QUENCH = "auto"`` is that rule.
 * The script stops when its own estimates of our criteria hold (max |ΣF| and |ΣΓ| over
   grains with ≥ 2 contacts, |P/P* − 1| from the contact virial, E_kin over a lower bound of
   the stored energy: each at least as strict as ours) and prints ``STEPCAP`` when its loop
@@ -71,9 +75,17 @@ from ..errors import ConvergenceError, InputError, LammpsError, MissingDependenc
 #: steps between updates of the strain rate, quench tests and checks of the criteria
 CHUNK = 50
 #: relaxation of the equilibration stages: "power" (zero all velocities when Σ F·v + Γ·ω < 0),
-#: "viscous" (fix viscous), "none" (plain damped MD)
-QUENCHES = ("power", "viscous", "none")
-QUENCH = "power"
+#: "viscous" (fix viscous), "none" (plain damped MD), "auto" (power in a stage with friction,
+#: none in a frictionless one: the quench keeps a frictionless creep from settling, see above)
+QUENCHES = ("auto", "power", "viscous", "none")
+QUENCH = "auto"
+
+
+def stage_quench(quench: str, stage: Stage) -> str:
+    """The relaxation ``quench`` (:data:`QUENCHES`) resolved for ``stage``."""
+    if quench == "auto":
+        return "power" if stage.mu > 0 else "none"
+    return quench
 #: columns of the thermo lines the script prints (one per chunk)
 THERMO = ("step", "cpu", "P", "Ptot", "phi", "Baff", "rate", "Fres", "Tres", "Kin", "pw", "loose", "done")
 #: lines of the LAMMPS log quoted in an error
@@ -267,7 +279,8 @@ def _stage_variables(st: Stage) -> list[str]:
 
 def _stage_block(k: int, st: Stage, prev: Stage | None, law, history: bool, td: float, n_chunks: int,
                  quench: str, m: float, seed: int) -> list[str]:
-    out = [f"# ---- stage {k}: {st.name} (P* = {st.pressure:g} Pa, mu = {st.mu:g})",
+    quench = stage_quench(quench, st)
+    out = [f"# ---- stage {k}: {st.name} (P* = {st.pressure:g} Pa, mu = {st.mu:g}, relaxation {quench})",
            f"print 'STAGE {k} Pt {st.pressure!r}'"]
     if prev is not None:
         out += ["unfix def"] + _stage_variables(st)
