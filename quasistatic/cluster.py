@@ -25,7 +25,7 @@ from pathlib import Path
 from . import progress
 from .errors import ClusterError, InputError, QuasistaticError
 
-__all__ = ["CONNECT_TIMEOUT", "WORKER_ENV", "check_options", "connect", "run_calls"]
+__all__ = ["CONNECT_TIMEOUT", "LOCAL_CONFIG", "WORKER_ENV", "check_options", "connect", "run_calls"]
 
 #: Seconds to wait for a scheduler to answer (``--scheduler``) before ClusterError.
 CONNECT_TIMEOUT = 5.0
@@ -34,6 +34,15 @@ CONNECT_TIMEOUT = 5.0
 #: cluster of your own need the same (docs/howto.md).
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "NUMBA_NUM_THREADS": "1", "VECLIB_MAXIMUM_THREADS": "1", "NUMEXPR_NUM_THREADS": "1"}
+#: Dask settings of a LocalCluster: its processes' periodic chores made rarer.  With Dask's
+#: defaults (event-loop tick every 20 ms, the statistical profiler every 10 ms, system and
+#: memory monitors every 0.1–0.5 s) an idle 2-worker cluster burnt 5.4 CPU s in 30 s, with
+#: these 0.7 s: on a machine whose cores all run tasks that CPU is taken from the tasks
+#: (benchmarks/results/study_dask.md).  None of them changes what runs or where.
+LOCAL_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.worker.profile.enabled": False,
+                "distributed.worker.profile.interval": "1s", "distributed.worker.profile.cycle": "10s",
+                "distributed.admin.system-monitor.interval": "5s",
+                "distributed.worker.memory.monitor-interval": "1s"}
 #: Reruns of a task that raised something other than a QuasistaticError (an OSError of a
 #: network file system, a MemoryError on a crowded node).  A task is resumable, so a rerun
 #: writes the same files; an error of the study itself is returned, not raised, and is not
@@ -73,6 +82,9 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, what: s
         else:
             # our own lines say what happens; Dask's log lines (a worker restarted after a
             # kill, the cluster closing) would only repeat them
+            import dask
+
+            stack.enter_context(dask.config.set(LOCAL_CONFIG))  # workers get the client's config
             cluster = distributed.LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                                dashboard_address=":0", silence_logs=logging.ERROR,
                                                env=dict(WORKER_ENV), preload=["quasistatic._worker_preload"])

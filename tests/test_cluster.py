@@ -25,7 +25,7 @@ pytest.importorskip("distributed")
 psutil = pytest.importorskip("psutil")
 
 from quasistatic.cli import main  # noqa: E402
-from quasistatic.cluster import WORKER_ENV  # noqa: E402
+from quasistatic.cluster import LOCAL_CONFIG, WORKER_ENV, connect  # noqa: E402
 
 QUASISTATIC = [sys.executable, "-m", "quasistatic.cli"]
 DASK = [sys.executable, "-m", "dask"]  # the `dask` command of this environment
@@ -136,6 +136,27 @@ def test_local_cluster_gives_the_serial_files_and_report(serial, tmp_path, capsy
     assert par.read_text(encoding="utf-8") == (serial / "report.md").read_text(encoding="utf-8")
     for fig in ("speeds_vs_pressure.png", "moduli_vs_zstar.png", "moduli_vs_phi.png"):
         assert (par.parent / "report_figures" / fig).read_bytes() == (one.parent / "report_figures" / fig).read_bytes()
+
+
+def _worker_settings():
+    import dask
+
+    return {k: dask.config.get(k) for k in LOCAL_CONFIG}, {k: os.environ.get(k) for k in WORKER_ENV}
+
+
+def test_local_cluster_workers_run_with_its_settings_and_the_client_keeps_its_own():
+    """The workers get the lean Dask settings and one compute thread; the caller's Dask
+    configuration is as it was once the cluster is closed."""
+    import dask
+
+    before = {k: dask.config.get(k, None) for k in LOCAL_CONFIG}
+    with connect(workers=1, quiet=True) as client:
+        got = list(client.run(_worker_settings).values())
+    assert len(got) == 1
+    config, env = got[0]
+    assert config == LOCAL_CONFIG
+    assert env == WORKER_ENV
+    assert {k: dask.config.get(k, None) for k in LOCAL_CONFIG} == before
 
 
 def test_an_unanswered_scheduler_is_a_clear_error_within_10_s(tmp_path, capsys):
