@@ -28,6 +28,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import IndefiniteStiffnessError, SingularStiffnessError, StiffnessError
 from .resources import require_memory
+from .sparse_kernels import axpy, chebyshev_step, spmm, xpby
 
 try:  # scikit-sparse
     import sksparse.cholmod as _cholmod
@@ -302,47 +303,69 @@ def pcg(a, b: np.ndarray, m, tolerance: float, max_iterations: int, x0: np.ndarr
     """Preconditioned conjugate gradients on all columns of ``b`` (n, k) at once.
 
     One sparse product with an (n, k) block per iteration instead of k separate solves
-    (several times faster for the six strain right-hand sides); converged columns drop out
-    of the products.  ``m @ r`` applies the preconditioner to an (n, j) block.  Stops when
-    every column has ‖r‖ ≤ tolerance ‖b‖ (tolerance: scalar or one per column); returns
+    (several times faster for the six strain right-hand sides); a converged column keeps
+    its x and residual (zero step) while the others go on.  ``m``: a :class:`Multigrid`
+    or a sparse matrix (block Jacobi), applied to the (n, k) residual.  Stops when every
+    column has ‖r‖ ≤ tolerance ‖b‖ (tolerance: scalar or one per column); returns
     (x, iterations), or raises IndefiniteStiffnessError (a direction with pᵀAp ≤ 0) or
-    StiffnessError (no convergence).
-    ``x0`` (n, k): a starting guess (e.g. the solution of a nearby matrix).
+    StiffnessError (no convergence).  ``x0`` (n, k): a starting guess (e.g. the solution
+    of a nearby matrix).  Every product and update writes into the five (n, k) arrays
+    made here (quasistatic.sparse_kernels): nothing of size n is allocated per iteration.
     """
+    a = a if sp.issparse(a) and a.format == "csr" else sp.csr_matrix(a)
+    b = np.ascontiguousarray(b, dtype=float)
     x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float).reshape(b.shape)
-    r = b.copy() if x0 is None else b - a @ x
-    target = np.broadcast_to(tolerance, b.shape[1:]) * np.linalg.norm(b, axis=0)  # residual to reach
-    live = np.linalg.norm(r, axis=0) > target
+    r = b.copy() if x0 is None else spmm(a, x, np.empty_like(b), y=b, sign=-1)
+    target = np.broadcast_to(tolerance, b.shape[1:]) * _norms(b)  # residual to reach
+    live = _norms(r) > target
     if not live.any():
         return x, 0
-    z = np.zeros_like(b)
-    z[:, live] = m @ r[:, live]
+    z = np.empty_like(b)
+    _precondition(m, r, z)
     p = z.copy()
-    rz = np.einsum("ij,ij->j", r, z)
+    ap = np.empty_like(b)
+    rz = _coldots(r, z)
     for it in range(1, max_iterations + 1):
-        cols = np.flatnonzero(live)
-        ap = a @ p[:, cols]
-        pap = np.einsum("ij,ij->j", p[:, cols], ap)
-        if np.any(pap <= 0):
+        spmm(a, p, ap)
+        pap = _coldots(p, ap)
+        if np.any(pap[live] <= 0):
             raise IndefiniteStiffnessError("conjugate gradients met a direction of non-positive stiffness: the "
                                            "matrix is not positive definite; run `quasistatic stability`")
-        alpha = rz[cols] / pap
-        x[:, cols] += p[:, cols] * alpha
-        r[:, cols] -= ap * alpha
-        live[cols] = np.linalg.norm(r[:, cols], axis=0) > target[cols]
+        alpha = np.where(live, rz / np.where(live, pap, 1.0), 0.0)
+        axpy(x, p, alpha)
+        axpy(r, ap, -alpha)
+        live &= _norms(r) > target
         if not live.any():
             return x, it
-        cols = np.flatnonzero(live)
-        z[:, cols] = m @ r[:, cols]
-        rz_new = np.einsum("ij,ij->j", r[:, cols], z[:, cols])
-        beta = rz_new / np.where(rz[cols] != 0, rz[cols], 1.0)
-        rz[cols] = rz_new
-        p[:, cols] = z[:, cols] + p[:, cols] * beta
+        _precondition(m, r, z)
+        rz_new = _coldots(r, z)
+        beta = np.where(live, rz_new / np.where(rz != 0, rz, 1.0), 0.0)
+        rz = np.where(live, rz_new, rz)
+        xpby(p, z, beta)
     raise StiffnessError(
         f"conjugate gradients did not reach a relative residual of {np.min(tolerance):g} in {max_iterations} "
         "iterations: "
         "the stiffness matrix is ill-conditioned; use a direct solver (--solver cholmod)"
     )
+
+
+def _coldots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Column dot products (k,) of u, v (n, k), without an (n, k) temporary."""
+    return np.einsum("ij,ij->j", u, v)
+
+
+def _norms(u: np.ndarray) -> np.ndarray:
+    return np.sqrt(_coldots(u, u))
+
+
+def _precondition(m, r: np.ndarray, out: np.ndarray) -> None:
+    """out = M r for a Multigrid, a sparse matrix or anything with ``@``."""
+    if isinstance(m, Multigrid):
+        m.apply(r, out)
+    elif sp.issparse(m):
+        spmm(m if m.format == "csr" else sp.csr_matrix(m), r, out)
+    else:
+        out[...] = m @ r
 
 
 # -- algebraic multigrid --------------------------------------------------------------
@@ -441,6 +464,7 @@ class Multigrid:
         self.coarse = coarse  # dense inverse (or pseudo-inverse) of the coarsest operator
         self.degree = int(degree)
         self.ratio = float(ratio)
+        self._buffers: dict = {}  # work arrays of the cycle per (level, column count)
 
     @property
     def sizes(self) -> list[int]:
@@ -453,37 +477,77 @@ class Multigrid:
                 for lv in self.levels)
         return int(n + self.coarse.size)
 
-    def _smooth(self, lv: _Level, zb: np.ndarray, x: np.ndarray | None) -> np.ndarray:
-        """``degree`` Chebyshev steps for lv.a x = b from x (None: from 0); zb = D⁻¹b."""
+    def _work(self, k: int, ncols: int) -> dict:
+        """The arrays (n_k, ncols) of level k's cycle, made once per column count and reused."""
+        key = (k, ncols)
+        w = self._buffers.get(key)
+        if w is None:
+            lv = self.levels[k]
+            n, nc = lv.a.shape[0], lv.p.shape[1]
+            w = {"zb": np.empty((n, ncols)), "z": np.empty((n, ncols)), "d": np.empty((n, ncols)),
+                 "t": np.empty((n, ncols)) if lv.da is None else None,
+                 "rc": np.empty((nc, ncols)), "ec": np.empty((nc, ncols))}
+            self._buffers[key] = w
+        return w
+
+    def _da_update(self, lv: _Level, w: dict, v: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        """out = y − D⁻¹A v (out may be y)."""
+        if lv.da is not None:
+            spmm(lv.da, v, out, y=y, sign=-1)
+        else:
+            spmm(lv.a, v, w["t"])
+            spmm(lv.dinv, w["t"], out, y=y, sign=-1)
+
+    def _smooth(self, lv: _Level, w: dict, x: np.ndarray, from_zero: bool) -> None:
+        """``degree`` Chebyshev steps for lv.a x = b, in place on x (from 0 if ``from_zero``);
+        w["zb"] = D⁻¹b."""
         lo = lv.lmax / self.ratio
         theta, delta = 0.5 * (lv.lmax + lo), 0.5 * (lv.lmax - lo)
         sigma = theta / delta
         rho = 1.0 / sigma
-        z = zb if x is None else zb - lv.apply_da(x)
-        d = z / theta
-        x = d.copy() if x is None else x + d
-        for _ in range(1, self.degree):
-            z = z - lv.apply_da(d)
-            rho_new = 1.0 / (2.0 * sigma - rho)
-            d = (rho_new * rho) * d + (2.0 * rho_new / delta) * z
-            rho = rho_new
+        z, d = w["z"], w["d"]
+        if from_zero:
+            z[...] = w["zb"]
+        else:
+            self._da_update(lv, w, x, w["zb"], z)
+        np.divide(z, theta, out=d)
+        if from_zero:
+            x[...] = d
+        else:
             x += d
-        return x
+        for _ in range(1, self.degree):
+            self._da_update(lv, w, d, z, z)
+            rho_new = 1.0 / (2.0 * sigma - rho)
+            chebyshev_step(d, z, x, rho_new * rho, 2.0 * rho_new / delta)
+            rho = rho_new
 
-    def _cycle(self, k: int, b: np.ndarray) -> np.ndarray:
+    def _cycle(self, k: int, b: np.ndarray, out: np.ndarray) -> None:
+        """One V-cycle from level k for the (n_k, j) right-hand sides b, into ``out``."""
         if k == len(self.levels):
             # the dense coarse inverse by einsum, not BLAS: a BLAS call here would wake
             # OpenBLAS's threads, whose spinning between calls doubles the CPU time of the cycle
-            return np.einsum("ij,jk->ik", self.coarse, b)
+            np.einsum("ij,jk->ik", self.coarse, b, out=out)
+            return
         lv = self.levels[k]
-        zb = lv.dinv @ b
-        x = self._smooth(lv, zb, None)
-        x += lv.p @ self._cycle(k + 1, lv.r @ (b - lv.a @ x))
-        return self._smooth(lv, zb, x)
+        w = self._work(k, b.shape[1])
+        spmm(lv.dinv, b, w["zb"])
+        self._smooth(lv, w, out, True)
+        res = w["z"]  # free between the two smoothings
+        spmm(lv.a, out, res, y=b, sign=-1)
+        spmm(lv.r, res, w["rc"])
+        self._cycle(k + 1, w["rc"], w["ec"])
+        spmm(lv.p, w["ec"], out, y=out, sign=1)
+        self._smooth(lv, w, out, False)
+
+    def apply(self, r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """out (n, j) = the cycle applied to r (n, j), both C-contiguous float64."""
+        self._cycle(0, r, out)
+        return out
 
     def __matmul__(self, r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, dtype=float)
-        x = self._cycle(0, r[:, None] if r.ndim == 1 else r)
+        r2 = np.ascontiguousarray(r[:, None] if r.ndim == 1 else r)
+        x = self.apply(r2, np.empty_like(r2))
         return x[:, 0] if r.ndim == 1 else x
 
 
