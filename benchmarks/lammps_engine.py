@@ -7,6 +7,7 @@ Usage:
         [--ours-from /work/study4000]
     .venv/bin/python benchmarks/lammps_engine.py big --n 32000 --ranks 2 [--deadline 22:15]
     .venv/bin/python benchmarks/lammps_engine.py partial --log LOG --states A --n 4000 [--load 4.9,3.8]
+    .venv/bin/python benchmarks/lammps_engine.py ours --states D --n 32000   # our engine, CPU and wall
     .venv/bin/python benchmarks/lammps_engine.py report      # rebuild json/md from the recorded runs
 
 Every run goes through :func:`quasistatic.md.lammps.prepare_state` (the recipe of
@@ -161,6 +162,26 @@ def ours_from_study(folder: Path, state: str) -> dict:
             "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
+def ours_run(state: str, n: int) -> dict:
+    """Our engine on the same gas (seed 1), in this process: CPU and wall seconds, the state."""
+    from quasistatic.md import lammps as L
+    from quasistatic.md import prepare_state
+
+    load0 = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
+    pack = prepare_state(state, n=n, pressure=PRESSURE, seed=SEED, progress=True)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    m = pack.metadata
+    res = L.check_state(pack, None, None, PRESSURE)
+    res["kinetic"] = m["residuals"]["kinetic"]
+    return {"code": "quasistatic", "state": state, "n": n, "seed": SEED, "ranks": 1, "outcome": "equilibrium",
+            "cpu_s": cpu, "wall_s": wall, "steps": int(m["steps"]), "packing_fraction": res["packing_fraction"],
+            "coordination_backbone": res["coordination_backbone"], "rattler_fraction": res["rattler_fraction"],
+            "residuals": {k: res[k] for k in ("force", "torque", "pressure", "kinetic")},
+            "us_per_particle_step_cpu": cpu / (int(m["steps"]) * n) * 1e6, "load_average_start": load0,
+            "load_average_end": os.getloadavg()[0], "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def ours_estimate(n: int, runs: list) -> dict | None:
     """Our D at ``n`` estimated from our D at N = 4000 (study file): CPU per particle-step times
     the steps, both scaled with N by md_scaling's fits (step cost ∝ N^b; steps as at 4000)."""
@@ -257,7 +278,8 @@ def markdown(doc: dict) -> str:
              "P* = 10 kPa, seed 1, the same initial gas on both sides; each LAMMPS state read back and judged by "
              "quasistatic's criteria (force, torque, pressure 1e-4, E_kin/E_el 1e-8).  CPU seconds: all LAMMPS "
              "ranks (children's rusage); ours: the `cpu_seconds` its preparation recorded in the study file "
-             "(no wall time recorded).  Load average (1 min) at start and end: the cores are shared.", ""]
+             "(\"study file\": no wall time recorded), or a run of `lammps_engine.py ours` (CPU and wall seconds of "
+             "the process).  Load average (1 min) at start and end: the cores are shared.", ""]
     runs = doc["runs"]
     rel = [r for r in runs if r.get("purpose") == "relaxation"]
     if rel:
@@ -286,7 +308,7 @@ def markdown(doc: dict) -> str:
         lines += ["", title, ""] + HEAD + [_row(r) for r in sel + ours]
         lines += _ranges(sel + ours)
         for e in doc.get("estimates", []):
-            if e["n"] in ns:
+            if e["n"] in ns and not any(r["state"] == e["state"] and r["n"] == e["n"] for r in ours):
                 lines += ["", f"Ours at N = {e['n']} (not run: an estimate): {e['cpu_s']:.0f} CPU s — {e['basis']}."]
     for r in runs:
         if r.get("purpose") == "validate" and r.get("input"):
@@ -328,7 +350,7 @@ def rebuild(out: Path, lmp=None) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["relaxation", "validate", "big", "report", "partial"])
+    ap.add_argument("what", choices=["relaxation", "validate", "big", "ours", "report", "partial"])
     ap.add_argument("--log", default=None, help="partial: the log of a LAMMPS run stopped by hand")
     ap.add_argument("--purpose", default="validate", help="partial: the table it belongs to (validate, big)")
     ap.add_argument("--load", default=None, metavar="START,END", help="partial: load average at start and end")
@@ -366,6 +388,10 @@ def main(argv=None) -> int:
         _append(runs_file, recs[-1])
         if args.ours_from and args.purpose == "validate":
             recs.append(ours_from_study(Path(args.ours_from), st))
+            _append(runs_file, recs[-1])
+    elif args.what == "ours":
+        for st in [x.strip().upper() for x in args.states.split(",") if x.strip()]:
+            recs.append(ours_run(st, args.n or 4000))
             _append(runs_file, recs[-1])
     elif args.what == "big":
         recs.append(run_lammps("D", args.n or 32000, args.ranks or 2, "auto", "big", args.deadline, lmp=args.lmp))
