@@ -271,7 +271,7 @@ class Run:
     def stage_dict(self) -> dict:
         """The run between two phases (engine and log): what :meth:`start_after` continues from."""
         return {"engine": self.engine.state_dict(), "phases": self.phase + 1, "log": self.log,
-                "cpu_seconds": self.cpu_seconds}
+                "results": self.results, "cpu_seconds": self.cpu_seconds}
 
     def start_after(self, stage: dict) -> None:
         """Continue from a :meth:`stage_dict` of a run whose first ``stage['phases']`` phases
@@ -282,6 +282,7 @@ class Run:
         self.resume_phase = int(stage["phases"])
         self.resume_steps = 0
         self.resume_setup = True
+        self.results = dict(stage.get("results", {}))
         self._cpu_before += float(stage.get("cpu_seconds", 0.0))
 
     def save_checkpoint(self, phase_steps: int) -> None:
@@ -515,6 +516,169 @@ def equilibrate(run: Run, name: str, pressure: float, law: Law) -> Check:
     return c
 
 
+
+# ------------------------------------------------------------- assembly by minimisation
+#: the frictionless assembly protocols of A and C: "compaction" (damped MD under pressure
+#: control from the gas to the target pressure) and "minimisation" (the gas compressed fast
+#: far above jamming, then decompression steps at fixed cell, each followed by an energy
+#: minimisation (FIRE), bracketing the volume where P = P*; docs/md.md)
+ASSEMBLY_PROTOCOLS = ("compaction", "minimisation")
+#: solid fraction the gas is compressed to, fast, before the first minimisation: well above
+#: the jamming of monodisperse spheres (Φ_J ≈ 0.64; the recipes make equal spheres)
+MINIMISATION_START_PHI = 0.66
+#: when a minimised state is below the target with none above it yet, the next volume is
+#: this much denser (in Φ), by a homothety
+MINIMISATION_COMPRESSION_STEP = 0.01
+#: overlap h/⟨d⟩ at the force P ⟨d⟩² of the pressure that sets the fast compression's
+#: rate and time step (5e-3: 9 MPa for glass, the pressure of Φ ≈ 0.65), at least the target
+MINIMISATION_START_OVERLAP = 5e-3
+#: strain rate of the fast compression, as an inertia number at its pressure (0.16 at
+#: 10 kPa for glass: a quench); its strain between two checks (200 steps, about one
+#: inertial time at that pressure) sets the overshoot: Φ ≈ 0.66 at the first check past it
+MINIMISATION_INERTIA = 0.005
+#: a minimisation at fixed cell has converged when the force residual and E_kin/E_el are below these
+MINIMISATION_FORCE = 1e-3
+MINIMISATION_KINETIC = 1e-6
+#: a minimised state with P* / w ≤ P ≤ w P* is handed to the pressure-controlled equilibration;
+#: a minimisation whose pressure drops below P* / w stops: the volume is too large
+MINIMISATION_WINDOW = 2.0
+#: cap on the number of decompression steps
+MINIMISATION_MAX_STEPS = 40
+
+
+def check_assembly_protocol(value, label: str = "assembly_protocol") -> str:
+    """The assembly protocol's name, or InputError naming ``label``."""
+    if not isinstance(value, str) or value not in ASSEMBLY_PROTOCOLS:
+        raise InputError(f"{label} must be one of {', '.join(map(repr, ASSEMBLY_PROTOCOLS))}, got {value!r}")
+    return value
+
+
+def minimisation_start_pressure(law: Law, pressure: float, diameter: float) -> float:
+    """Pressure (Pa) that sets the rate and time step of the fast compression: that of the
+    overlap MINIMISATION_START_OVERLAP at force P ⟨d⟩², at least ``pressure``."""
+    p = float(law.normal_force(MINIMISATION_START_OVERLAP * diameter, 0.25 * diameter)) / diameter**2
+    return max(p, float(pressure))
+
+
+def fast_compression(run: Run, name: str, pressure: float, law: Law) -> Check | None:
+    """Damped MD compressing the cell at the constant rate MINIMISATION_INERTIA (inertia number
+    at ``pressure``) until Φ ≥ MINIMISATION_START_PHI (not an equilibrium: the pressure of a
+    fast compression is dynamic, a state stopped when it reaches a pressure unjams when
+    minimised).  A prescribed rate, not the pressure controller: the controller sees the
+    viscous stress of the damped collisions too, which at this rate is as large as the
+    elastic one and would hold the cell back."""
+    s = run.settings
+    setup, done = run.begin(name)
+    if done < 0:
+        return run.last_check
+    eng = run.engine
+    ti = eng.inertial_time(pressure)
+    if setup:
+        eng.set_law(law)
+        eng.set_damping(_zeta(s, law))
+        eng.set_dt(_dt(eng, s, pressure))
+        eng.set_fire(False)
+        rate = MINIMISATION_INERTIA / ti
+        eng.set_axis_control(np.zeros(3), np.zeros(3, bool), np.full(3, -rate), ti, rate)
+
+    def stop(c: Check, done: int) -> bool:
+        eng.set_dt(_dt(eng, s, pressure))  # the step follows the overlaps
+        return c.phi >= MINIMISATION_START_PHI
+    return run.loop(name, pressure, stop, int(s.max_inertial_times * ti / eng.dt), done)
+
+
+def _minimisation_control() -> dict:
+    """The decompression search's state (kept in Run.results: checkpointed)."""
+    return {"phases": 0, "accepted": False, "jammed": None, "above": [], "below": None, "history": []}
+
+
+def _jamming_estimate(ctl: dict, eng: Engine, law: Law) -> float:
+    """Φ_J estimated from the jammed states above P*: P^(2/3) linear in Φ (Hertz,
+    P ∝ (Φ − Φ_J)^(3/2)) through the last two; from one, the affine estimate
+    Φ_J = Φ (1 − 3 h/⟨d⟩), h the overlap of the mean force."""
+    above = ctl["above"]
+    if len(above) >= 2:
+        (phi1, p1, _), (phi2, p2, _) = above[-2], above[-1]
+        y1, y2 = p1 ** (2.0 / 3.0), p2 ** (2.0 / 3.0)
+        if y1 > y2 and phi1 > phi2:
+            return phi2 - y2 * (phi1 - phi2) / (y1 - y2)
+    phi, _, fmean = above[-1]
+    d = eng.mean_diameter
+    h = float(law.overlap_for_force(fmean, 0.25 * d))
+    return phi * (1.0 - 3.0 * h / d)
+
+
+def minimise_to_pressure(run: Run, pressure: float, law: Law) -> None:
+    """Decompression steps at fixed cell from the fast compression's state, each followed by
+    a FIRE minimisation, until a minimised state has P*/w ≤ P ≤ w P* (w = MINIMISATION_WINDOW).
+    The next volume: P^(2/3) extrapolated linearly in Φ from the jammed states above P*; a
+    minimisation ending below P*/w returns to the last jammed state and bisects."""
+    s = run.settings
+    k = 0
+    while True:
+        ctl = run.results.get("minimisation") or _minimisation_control()
+        run.results["minimisation"] = ctl
+        if ctl["accepted"] and k >= ctl["phases"]:
+            return
+        if k >= MINIMISATION_MAX_STEPS:
+            raise ConvergenceError(
+                f"minimisation: no state within a factor {MINIMISATION_WINDOW:g} of P* = {pressure:.3g} Pa after "
+                f"{k} decompression steps (history {ctl['history']})")
+        name = f"minimise {k}"
+        setup, done = run.begin(name)
+        k += 1
+        if done < 0:
+            continue
+        eng = run.engine
+        if setup:
+            if not ctl["above"] and ctl["history"]:  # unjammed, and no jammed state yet: denser
+                eng.scale_positions((eng.phi / (eng.phi + MINIMISATION_COMPRESSION_STEP)) ** (1.0 / 3.0))
+            elif ctl["above"]:
+                if ctl["history"][-1]["result"] == "below":  # back to the last jammed state
+                    old = eng
+                    eng = run.engine = Engine.from_state_dict(ctl["jammed"])
+                    eng.step, eng.time, eng.n_rebuilds = old.step, old.time, old.n_rebuilds
+                phi_a, p_a = ctl["above"][-1][:2]
+                phi_j = _jamming_estimate(ctl, eng, law)
+                target = phi_j + (phi_a - phi_j) * (pressure / p_a) ** (2.0 / 3.0)
+                lo = ctl["below"]
+                if lo is not None and not target > lo:
+                    target = 0.5 * (lo + phi_a)
+                if not target < phi_a:  # pragma: no cover - p_a > w P* makes the estimate smaller
+                    target = phi_a
+                eng.scale_positions((eng.phi / target) ** (1.0 / 3.0))
+            eng.set_law(law)
+            eng.set_damping(_zeta(s, law))
+            eng.set_fixed_cell()
+            eng.set_dt(_dt(eng, s, pressure))
+            eng.set_fire(True, s.fire_dt_max)
+
+        def stop(c: Check, done: int) -> bool:
+            if c.pressure < pressure / MINIMISATION_WINDOW:
+                return True
+            return c.force_residual <= MINIMISATION_FORCE and c.kinetic <= MINIMISATION_KINETIC
+        ti = eng.inertial_time(pressure)
+        c = run.loop(name, pressure, stop, int(s.max_inertial_times * ti / eng.dt), done)
+        ctl = dict(run.results["minimisation"])
+        ratio = c.pressure / pressure
+        if ratio < 1.0 / MINIMISATION_WINDOW:
+            result = "below"
+            ctl["below"] = c.phi if ctl["below"] is None else max(ctl["below"], c.phi)
+        elif ratio > MINIMISATION_WINDOW:
+            result = "above"
+            ctl["above"] = ctl["above"] + [[c.phi, c.pressure, c.mean_normal_force]]
+            ctl["jammed"] = run.engine.state_dict()
+            ctl["below"] = None if ctl["below"] is not None and ctl["below"] >= c.phi else ctl["below"]
+        else:
+            result = "accepted"
+            ctl["accepted"] = True
+        ctl["history"] = ctl["history"] + [{"phi": c.phi, "p_ratio": ratio, "steps": int(run.engine.step),
+                                            "result": result}]
+        ctl["phases"] = k
+        run.results["minimisation"] = ctl
+        eng.set_fire(False)
+
+
 def mix(run: Run, name: str, dilation: float, pressure: float, rng) -> None:
     """State C: homothety of ratio ``dilation`` on the positions (all contacts open), then
     frictionless elastic collisions at constant volume for ``mix_time`` gap-crossing times,
@@ -558,7 +722,8 @@ STATES = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3}
 def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, seed=0, mu: float = 0.3,
                   material: Material | None = None, diameter: float = 1e-3, settings: Settings | None = None,
                   progress=True, checkpoint=None, checkpoint_interval: float = 60.0,
-                  return_run: bool = False, assembly=None, **overrides) -> Packing:
+                  return_run: bool = False, assembly=None, assembly_protocol: str = "compaction",
+                  **overrides) -> Packing:
     """An equilibrated isotropic packing made by recipe A, B, C or D (docs/science.md §3).
 
     A: frictionless assembly; B: μ0 = 0.02; C: A dilated ×1.005, mixed at constant volume,
@@ -568,8 +733,12 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     resumed.  ``assembly`` (A and C only): a path for the frictionless assembly the two
     recipes share (compaction and equilibration with μ0 = 0, same seed): continued from when
     it holds that stage of the same run, written when this run passes it; the packing is
-    the same bit for bit either way.  Raises ConvergenceError (``.packing`` = best state) if
-    the criteria are not met.
+    the same bit for bit either way.  ``assembly_protocol`` (A and C): "compaction" (damped
+    MD under pressure control from the gas) or "minimisation" (the gas compressed fast far
+    above jamming, then decompression steps at fixed cell each followed by a FIRE
+    minimisation, until P ≈ P*; docs/md.md); both end with the same pressure-controlled
+    equilibration.  Raises ConvergenceError (``.packing`` = best state) if the criteria are
+    not met.
     """
     state = str(state).upper()
     if state not in STATES:
@@ -591,8 +760,16 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
         raise InputError(f"seed must be a non-negative integer (it is recorded and names the checkpoint run), "
                          f"got {seed!r}")
     seed = int(seed)
+    check_assembly_protocol(assembly_protocol)
+    minimising = assembly_protocol == "minimisation"
+    if minimising and state not in ("A", "C"):
+        raise InputError(f"assembly_protocol 'minimisation' is a frictionless assembly (states A and C), "
+                         f"not state {state}")
     meta = {"state": state, "n": n, "pressure": float(pressure), "seed": seed, "mu": float(mu),
             "diameter": float(diameter), "settings": s.to_dict(), "material": material.to_dict()}
+    if minimising:  # runs of the compaction keep the identity they had before the option
+        meta["assembly_protocol"] = assembly_protocol
+        p_start = minimisation_start_pressure(final_law.with_friction(0.0), float(pressure), float(diameter))
     t0 = _time.process_time()
     run = Run(None, s, progress=progress, checkpoint=checkpoint, checkpoint_interval=checkpoint_interval,
               final_frictionless=is_frictionless(final_law), meta=meta)
@@ -618,7 +795,11 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
             eng.v[:] = v[eng.order]
     mu0 = STATES[state] if state != "D" else mu
     law0 = final_law.with_friction(mu0)
-    compact(run, "compact", pressure, law0)
+    if minimising:
+        fast_compression(run, "fast compression", p_start, law0)
+        minimise_to_pressure(run, pressure, law0)
+    else:
+        compact(run, "compact", pressure, law0)
     equilibrate(run, "equilibrate", pressure, law0)
     if shared is not None and not shared.exists() and run.resume_phase <= run.phase:
         # the engine stands exactly at the end of the shared stage (not resumed past it)
@@ -632,11 +813,20 @@ def prepare_state(state: str = "A", *, n: int = 4000, pressure: float = 1e4, see
     pack = _final_packing(run, material.with_law(final_law), c, pressure, {
         "made_by": "quasistatic.md.prepare_state", "state": state, "mu0": mu0, "mu": mu, "seed": seed,
         "pressure_target": float(pressure), "n": n, "settings": s.to_dict(), "cpu_seconds_this_process": cpu,
-        "cpu_seconds": run.cpu_seconds, **meta_extra,
+        "cpu_seconds": run.cpu_seconds, **meta_extra, **_minimisation_meta(run, minimising),
     })
     if return_run:
         return pack, run
     return pack
+
+
+def _minimisation_meta(run: Run, minimising: bool) -> dict:
+    """What the metadata records of the assembly protocol (nothing for the compaction)."""
+    if not minimising:
+        return {}
+    hist = run.results["minimisation"]["history"]
+    return {"assembly_protocol": "minimisation",
+            "minimisation": {k: [h[k] for h in hist] for k in ("phi", "p_ratio", "steps", "result")}}
 
 
 def _assembly(path, state: str, meta: dict) -> Path | None:
