@@ -132,6 +132,14 @@ CASES = [
     ("lattice-cells-1000", ["lattice", "fcc", "--cells", "1000", "-o", "OUT"],
      ["cells = 1000", "4000000000 grains", "limit"]),
     ("prepare-n-1e10", ["prepare", "--n", "10000000000", "-o", "OUT"], ["n = 10000000000", "limit"]),
+    # the frictionless assembly's protocol: a choice, for A and C only, our engine only
+    ("prepare-assembly-protocol-unknown", ["prepare", "--assembly-protocol", "minimise", "--n", "20", "-o", "OUT"],
+     ["argument --assembly-protocol", "invalid choice: 'minimise'"]),
+    ("prepare-assembly-protocol-D", ["prepare", "--state", "D", "--assembly-protocol", "minimisation", "--n", "20",
+                                     "-o", "OUT"], ["--assembly-protocol minimisation", "not recipe D"]),
+    ("prepare-assembly-protocol-lammps", ["prepare", "--engine", "lammps", "--assembly-protocol", "minimisation",
+                                          "--n", "20", "-o", "OUT"],
+     ["--assembly-protocol minimisation cannot be used with --engine lammps"]),
     # Dask: --workers, --scheduler (refused before any file or cluster is made)
     ("study-workers-0", ["study", "--n", "20", "--workers", "0", "-o", "OUT"], ["--workers", "at least 1", "got 0"]),
     ("report-workers-negative", ["report", "OUT", "--workers", "-2"], ["--workers", "at least 1", "got -2"]),

@@ -37,6 +37,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--dt-fraction", type=float, default=None, help="time step / collision time (default 0.04)")
     p.add_argument("--max-inertial-times", type=float, default=None,
                    help="give up a phase after this many inertial times sqrt(m/(P d)) (default 3000)")
+    p.add_argument("--assembly-protocol", choices=["compaction", "minimisation"], default="compaction",
+                   help="frictionless assembly of A and C: compaction (damped MD under pressure control, default) or "
+                        "minimisation (the gas compressed fast above jamming, then decompressed step by step with "
+                        "energy minimisations at fixed volume; docs/md.md)")
     add_engine_arguments(p)
     add_run_arguments(p)
     p.set_defaults(func=locked_outputs(run))
@@ -59,7 +63,12 @@ def run(args) -> int:
 
     out = Path(args.output)
     settings = settings_from_args(args)
-    engine = lammps_options(args, lammps_refusals(args))
+    minimising = args.assembly_protocol == "minimisation"
+    if minimising and args.state not in ("A", "C"):
+        raise InputError(f"--assembly-protocol minimisation is a frictionless assembly (recipes A and C), "
+                         f"not recipe {args.state}")
+    engine = lammps_options(args, {**lammps_refusals(args), "--assembly-protocol minimisation": (
+        minimising, "the LAMMPS recipe assembles by compaction")})
     if engine is not None:
         return run_lammps(args, out, settings, engine)
     ckpt = checkpoint_path(args)
@@ -68,6 +77,7 @@ def run(args) -> int:
             args.state, n=args.n, pressure=args.pressure, seed=args.seed, mu=args.mu,
             settings=settings, progress=md_progress(args), checkpoint=ckpt,
             checkpoint_interval=args.checkpoint_interval, return_run=True,
+            assembly_protocol=args.assembly_protocol,
         )
     io.save(out, pack, log=run_.log_arrays(), results={"prepare": pack.metadata})
     ckpt.unlink(missing_ok=True)

@@ -523,14 +523,14 @@ def equilibrate(run: Run, name: str, pressure: float, law: Law) -> Check:
 #: far above jamming, then decompression steps at fixed cell, each followed by an energy
 #: minimisation (FIRE), bracketing the volume where P = P*; docs/md.md)
 ASSEMBLY_PROTOCOLS = ("compaction", "minimisation")
-#: solid fraction the gas is compressed to, fast, before the first minimisation: near the
-#: jamming of monodisperse spheres (the recipes make equal spheres); the compression stops
-#: at the first check past it (Φ ≈ 0.638 with 200-step checks).  Compressed to 0.66
-#: instead, the minimised states jam at Φ = 0.642-0.643 at N = 4000 (docs/md.md)
-MINIMISATION_START_PHI = 0.635
+#: solid fraction the gas is compressed to, fast, before the first minimisation: well above
+#: the jamming of monodisperse spheres (Φ_J ≈ 0.64; the recipes make equal spheres); the
+#: compression stops at the first check past it.  Started near jamming instead (0.635),
+#: the minimised states are looser at N = 1000 but the search is slow at N = 4000 (docs/md.md)
+MINIMISATION_START_PHI = 0.66
 #: when a minimised state is below the target with none above it yet, the next volume is
 #: this much denser (in Φ), by a homothety
-MINIMISATION_COMPRESSION_STEP = 0.002
+MINIMISATION_COMPRESSION_STEP = 0.01
 #: overlap h/⟨d⟩ at the force P ⟨d⟩² of the pressure that sets the fast compression's
 #: rate and time step (5e-3: 9 MPa for glass, the pressure of Φ ≈ 0.65), at least the target
 MINIMISATION_START_OVERLAP = 5e-3
@@ -538,12 +538,15 @@ MINIMISATION_START_OVERLAP = 5e-3
 #: 10 kPa for glass: a quench); its strain between two checks (200 steps, about one
 #: inertial time at that pressure) sets the overshoot: Φ ≈ 0.66 at the first check past it
 MINIMISATION_INERTIA = 0.005
-#: a minimisation at fixed cell has converged when the force residual and E_kin/E_el are
-#: below these (its pressure is then known to a few per cent); the pressure-controlled
-#: equilibration after the last one meets the run's criteria faster than a minimisation
-#: at fixed cell carried on to them (N = 1000: 4-6e4 steps against 9e4)
+#: a minimisation at fixed cell above the window has converged when the force residual and
+#: E_kin/E_el are below these (its pressure is then known to a few per cent); one within
+#: the window, handed to the pressure-controlled equilibration, below the _LAST ones.  At
+#: N = 1000 the equilibration after a state at 1e-3 took 4-8e3 steps, after one at 1e-2
+#: 6e4 or more, and a minimisation carried on at fixed cell to the run's criteria 9e4
 MINIMISATION_FORCE = 1e-2
 MINIMISATION_KINETIC = 1e-4
+MINIMISATION_FORCE_LAST = 1e-3
+MINIMISATION_KINETIC_LAST = 1e-6
 #: a minimised state with P* / w ≤ P ≤ w P* is handed to the pressure-controlled equilibration;
 #: a minimisation whose pressure drops below P* / w stops: the volume is too large
 MINIMISATION_WINDOW = 2.0
@@ -662,7 +665,9 @@ def minimise_to_pressure(run: Run, pressure: float, law: Law) -> None:
             ratio = c.pressure / pressure
             if ratio < 1.0 / MINIMISATION_WINDOW:
                 return True
-            return c.force_residual <= MINIMISATION_FORCE and c.kinetic <= MINIMISATION_KINETIC
+            if ratio > MINIMISATION_WINDOW:  # a state to decompress from: its pressure is enough
+                return c.force_residual <= MINIMISATION_FORCE and c.kinetic <= MINIMISATION_KINETIC
+            return c.force_residual <= MINIMISATION_FORCE_LAST and c.kinetic <= MINIMISATION_KINETIC_LAST
         ti = eng.inertial_time(pressure)
         c = run.loop(name, pressure, stop, int(s.max_inertial_times * ti / eng.dt), done)
         ctl = dict(run.results["minimisation"])
