@@ -81,19 +81,25 @@ def table(rows: list[dict]) -> str:
         f"Ranges at N = 4000: Φ in {list(RANGES['packing_fraction'])}, z* in {list(RANGES['coordination_backbone'])}.",
         "",
         "| protocol | N | seed | CPU s | steps | Φ | z* | x0 | B (MPa) | G (MPa) | core force residual | "
-        "decompression steps | load |",
+        "minimisations | load |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(rows, key=lambda r: (r["n"], r["candidate"], r["seed"], r["date"])):
         mn = r.get("minimisation")
         steps_min = len(mn["phi"]) if mn else "–"
+        made_here = r["source"] == "prepare_state"
+        load = f"{r['load_average_start']:.1f}–{r['load_average_end']:.1f}" if made_here else "–"
         lines.append(
             f"| {r['candidate']} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
             f"{r['packing_fraction']:.4f} | {r['coordination_backbone']:.3f} | {r['rattler_fraction']:.3f} | "
             f"{r['bulk_modulus'] / 1e6:.1f} | {r['shear_modulus'] / 1e6:.1f} | {r['core_force_residual']:.1e} | "
-            f"{steps_min} | {r['load_average_start']:.1f}–{r['load_average_end']:.1f} |")
+            f"{steps_min} | {load} |")
     lines += ["", "Rows of `compaction` at N = 4000 are read from the packings of `quasistatic study` "
-              "(their CPU s and steps are those of the run that made them, recorded in their metadata).", ""]
+              "(their CPU s and steps are those of the run that made them, recorded in their metadata; "
+              "that run's load is not recorded there).  Candidates named with their changes from the "
+              "protocol's constants were run with `--set` (or before a change of the code, as said).  "
+              "Not in the table: `start_phi 0.635, compression_step 0.002, tolerance 1e-2 throughout` at "
+              "N = 4000, seed 1, stopped unfinished after 625 CPU s.", ""]
     return "\n".join(lines)
 
 
