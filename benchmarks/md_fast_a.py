@@ -91,7 +91,7 @@ def table(rows: list[dict]) -> str:
         load = f"{r['load_average_start']:.1f}–{r['load_average_end']:.1f}" if made_here else "–"
         lines.append(
             f"| {r['candidate']} | {r['n']} | {r['seed']} | {r['cpu_s']:.0f} | {r['steps']} | "
-            f"{r['packing_fraction']:.4f} | {r['coordination_backbone']:.3f} | {r['rattler_fraction']:.3f} | "
+            f"{r['packing_fraction']:.5f} | {r['coordination_backbone']:.3f} | {r['rattler_fraction']:.3f} | "
             f"{r['bulk_modulus'] / 1e6:.1f} | {r['shear_modulus'] / 1e6:.1f} | {r['core_force_residual']:.1e} | "
             f"{steps_min} | {load} |")
     lines += ["", "Rows of `compaction` at N = 4000 are read from the packings of `quasistatic study` "

@@ -541,7 +541,7 @@ MINIMISATION_INERTIA = 0.005
 #: a minimisation at fixed cell above the window has converged when the force residual and
 #: E_kin/E_el are below these (its pressure is then known to a few per cent); one within
 #: the window, handed to the pressure-controlled equilibration, below the _LAST ones.  At
-#: N = 1000 the equilibration after a state at 1e-3 took 4-8e3 steps, after one at 1e-2
+#: N = 1000 (ζ = 0.98) the equilibration after a state at 1e-3 took 4-8e3 steps, after one at 1e-2
 #: 6e4 or more, and a minimisation carried on at fixed cell to the run's criteria 9e4
 MINIMISATION_FORCE = 1e-2
 MINIMISATION_KINETIC = 1e-4
@@ -550,6 +550,9 @@ MINIMISATION_KINETIC_LAST = 1e-6
 #: a minimised state with P* / w ≤ P ≤ w P* is handed to the pressure-controlled equilibration;
 #: a minimisation whose pressure drops below P* / w stops: the volume is too large
 MINIMISATION_WINDOW = 2.0
+#: normal damping of the minimisations: none, FIRE's quench is their dissipation (with the
+#: frictionless phases' ζ = 0.98 they cost 1.3-2.7 x more at N = 4000, Φ 0.001 denser)
+MINIMISATION_ZETA = 0.0
 #: cap on the number of decompression steps
 MINIMISATION_MAX_STEPS = 40
 
@@ -656,7 +659,7 @@ def minimise_to_pressure(run: Run, pressure: float, law: Law) -> None:
                     target = phi_a
                 eng.scale_positions((eng.phi / target) ** (1.0 / 3.0))
             eng.set_law(law)
-            eng.set_damping(_zeta(s, law))
+            eng.set_damping(MINIMISATION_ZETA)
             eng.set_fixed_cell()
             eng.set_dt(_dt(eng, s, pressure))
             eng.set_fire(True, s.fire_dt_max)
