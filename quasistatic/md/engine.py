@@ -67,6 +67,7 @@ from .layout import (
     P_ZETA,
 )
 from .neighbours import build_pairs, contacts_first, touching, transfer_history, wrap_fractional
+from .parallel import buffers, compute_forces_par, run_steps_par
 
 #: bytes per grain of an MD engine, the lower side: a neighbour list of 12 N pairs (96 B
 #: each: indices, images, springs), built next to the old one at each rebuild, and the
@@ -79,6 +80,39 @@ def require_md_memory(n: int) -> None:
     if n > MAX_GRAINS:
         raise InputError(f"n = {n}: more than the limit of {MAX_GRAINS:.0e} grains")
     require_memory(MD_BYTES_PER_GRAIN * n, f"an MD run of {n} grains", "use fewer grains")
+
+
+def check_threads(threads) -> int:
+    """The thread count of an MD engine: an integer from 1 to numba's NUMBA_NUM_THREADS."""
+    import numba
+
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+        raise InputError(f"md: threads must be an integer from 1 to {top} (NUMBA_NUM_THREADS), got {threads!r}")
+    k = int(threads)
+    if not 1 <= k <= top:
+        raise InputError(f"md: threads must lie in [1, {top}] (NUMBA_NUM_THREADS = {top}), got {k}")
+    return k
+
+
+class _numba_threads:
+    """numba's thread count set to ``k`` for the calls inside (restored after)."""
+
+    def __init__(self, k: int):
+        self.k = k
+
+    def __enter__(self):
+        import numba
+
+        self.old = numba.get_num_threads()
+        if self.old != self.k:
+            numba.set_num_threads(self.k)
+
+    def __exit__(self, *exc):
+        import numba
+
+        if self.old != self.k:
+            numba.set_num_threads(self.old)
 
 
 def law_constants(law: Law) -> tuple[int, float, float, float]:
@@ -148,6 +182,11 @@ class Engine:
     more energy than was stored); ``affine_contact_velocity=False`` leaves the affine part
     L l of the cell's deformation out of the contacts' relative velocity, as a code that
     deforms the cell by remapping positions and uses the grains' own velocities.
+
+    ``threads``: the step on that many threads (default 1: the serial kernels, whose results
+    do not depend on it; more: :mod:`quasistatic.md.parallel`, the same bits for the same
+    count, agreeing with one thread to rounding; at most numba's NUMBA_NUM_THREADS).  Also a
+    property, settable between calls; kept in the engine state.
     """
 
     #: default floor of the stress-control response time, in sound-crossing times of the
@@ -156,7 +195,8 @@ class Engine:
 
     def __init__(self, positions, radii, box: Box, law: Law, density: float = 2500.0, *,
                  zeta: float = 0.0, skin: float | None = None, contact_forces: ContactForces | None = None,
-                 sort: bool | None = None, unloading_rescale: bool = True, affine_contact_velocity: bool = True):
+                 sort: bool | None = None, unloading_rescale: bool = True, affine_contact_velocity: bool = True,
+                 threads: int = 1):
         pos = np.ascontiguousarray(positions, dtype=float)
         rad = np.ascontiguousarray(radii, dtype=float)
         n = rad.shape[0]
@@ -171,6 +211,7 @@ class Engine:
         self.unloading_rescale = bool(unloading_rescale)
         self.affine_contact_velocity = bool(affine_contact_velocity)
         self.n = n
+        self.threads = threads
         # sort grains by cell at rebuilds (cache locality); pointless below a few hundred
         self.sort = n >= 256 if sort is None else bool(sort)
         self.order = np.arange(n)  # original index of each engine slot
@@ -214,6 +255,22 @@ class Engine:
         self._rebuild(initial_forces=contact_forces, update=0)
 
     # ------------------------------------------------------------------ settings
+    @property
+    def threads(self) -> int:
+        """Threads of the step (1: the serial kernels)."""
+        return self._threads
+
+    @threads.setter
+    def threads(self, k: int) -> None:
+        self._threads = check_threads(k)
+        self._scratch = None  # the K-part buffers, made at the first call
+
+    def _par(self):
+        """The scratch of the K-part kernels (:func:`quasistatic.md.parallel.buffers`)."""
+        if self._scratch is None or self._scratch[0].shape[1] != self.n:
+            self._scratch = buffers(self.n, self._threads)
+        return self._scratch
+
     def set_law(self, law: Law) -> None:
         """Contact law of the next steps (with the engine's law experiment, if any)."""
         code, c1, c2, c3 = law_constants(law)
@@ -383,7 +440,8 @@ class Engine:
             if npair >= 0:
                 break
             self.cap *= 2
-        contacts_first(self.s, self.radii, self.H, pi, pj, pk, npair)  # predictable branch in the force loop
+        # contacts first: a predictable branch in the force loop (and what the K parts share out)
+        self.nfirst = int(contacts_first(self.s, self.radii, self.H, pi, pj, pk, npair))
         ft = np.zeros((self.cap, 3))
         nold = np.zeros((self.cap, 3))
         hold = np.zeros(self.cap)
@@ -436,6 +494,15 @@ class Engine:
         return i, j, k, t, nrm, h
 
     def _forces(self, update: int) -> None:
+        if self._threads > 1:
+            with _numba_threads(self._threads):
+                compute_forces_par(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj,
+                                   self.pk, self.ft, self.nold, self.hold, self.npair, self.nfirst,
+                                   self.ipar[I_LAW], self.par[P_C1], self.par[P_C2], self.par[P_C3],
+                                   self.par[P_MU], self.par[P_ZETA], self.dyn[D_DT], update, self.F, self.T,
+                                   self.cnt, self.out, *self._par()[:7])
+            kinetic(self.v, self.w, self.mass, self.inertia, self.out)
+            return
         compute_forces(self.s, self.v, self.w, self.radii, self.mass, self.H, self.L, self.pi, self.pj, self.pk,
                        self.ft, self.nold, self.hold, self.npair, self.ipar[I_LAW], self.par[P_C1],
                        self.par[P_C2], self.par[P_C3], self.par[P_MU], self.par[P_ZETA], self.dyn[D_DT],
@@ -451,10 +518,17 @@ class Engine:
         nsteps = int(nsteps)
         while done < nsteps:
             t0 = self.dyn[D_DT]
-            k = run_steps(nsteps - done, self.s, self.v, self.w, self.F, self.T, self.radii, self.mass,
-                          self.inertia, self.H, self.Hinv, self.L, self.sref, self.Fref, self.pi, self.pj,
-                          self.pk, self.ft, self.nold, self.hold, self.npair, self.cnt, self.par, self.ipar,
-                          self.dyn, self.out)
+            if self._threads > 1:
+                with _numba_threads(self._threads):
+                    k = run_steps_par(nsteps - done, self.s, self.v, self.w, self.F, self.T, self.radii, self.mass,
+                                      self.inertia, self.H, self.Hinv, self.L, self.sref, self.Fref, self.pi,
+                                      self.pj, self.pk, self.ft, self.nold, self.hold, self.npair, self.nfirst,
+                                      self.cnt, self.par, self.ipar, self.dyn, self.out, *self._par())
+            else:
+                k = run_steps(nsteps - done, self.s, self.v, self.w, self.F, self.T, self.radii, self.mass,
+                              self.inertia, self.H, self.Hinv, self.L, self.sref, self.Fref, self.pi, self.pj,
+                              self.pk, self.ft, self.nold, self.hold, self.npair, self.cnt, self.par, self.ipar,
+                              self.dyn, self.out)
             done += k
             self.step += k
             # time: exact without FIRE; with FIRE the step varies (sum is approximate to the last call)
@@ -581,7 +655,7 @@ class Engine:
         d.update(npair=self.npair, step=self.step, time=self.time, n_rebuilds=self.n_rebuilds, cap=self.cap,
                  skin=self.skin, density=self.density, zeta=self.zeta, dt=getattr(self, "dt", 0.0),
                  law=self.law.to_dict(), sort=self.sort, unloading_rescale=self.unloading_rescale,
-                 affine_contact_velocity=self.affine_contact_velocity)
+                 affine_contact_velocity=self.affine_contact_velocity, threads=self._threads, nfirst=self.nfirst)
         return d
 
     @classmethod
@@ -601,4 +675,8 @@ class Engine:
         for name in ("time", "skin", "density", "zeta", "dt"):
             setattr(self, name, float(d[name]))
         self.law = law_from_dict(dict(d["law"]))
+        # states saved before the engine had threads: one thread; the split of the pairs
+        # between threads from the springs then (any fixed value gives the same bits again)
+        self.threads = int(d.get("threads", 1))
+        self.nfirst = int(d["nfirst"]) if "nfirst" in d else int(np.count_nonzero(self.hold[:self.npair] > 0))
         return self
