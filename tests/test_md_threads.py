@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from quasistatic.errors import InputError
-from quasistatic.md import Engine, engine as engine_module, layout, prepare_state
+from quasistatic.md import Engine, layout, prepare_state
+from quasistatic.md import engine as engine_module
 from quasistatic.md.integrate import run_steps
 
 P = 1e6
@@ -21,7 +22,7 @@ def dense():
     return prepare_state("D", n=300, pressure=P, seed=3, progress=False)
 
 
-def engine(pack, threads=1, seed=1):
+def engine(pack, threads=1, seed=1, fire=False):
     """``pack`` under isotropic pressure control towards 2 P, with random velocities of 10 %
     of ⟨d⟩/τ_i (the springs load and slide, contacts open and close, the list is rebuilt
     every hundred steps or so) and damping."""
@@ -29,6 +30,7 @@ def engine(pack, threads=1, seed=1):
     ti = e.inertial_time(P)
     e.set_dt(0.04 * e.collision_time(2 * P))
     e.set_pressure_control(2 * P, 5 * ti, 0.05 / ti)
+    e.set_fire(fire)
     rng = np.random.default_rng(seed)
     e.v[:] = rng.normal(size=e.v.shape) * 0.1 * e.mean_diameter / ti
     return e
@@ -70,36 +72,47 @@ def test_one_thread_is_the_serial_kernel(dense, monkeypatch):
 
 
 @TWO
-def test_two_threads_repeat_their_bits(dense):
-    """Two runs on two threads give the same bits, and so does the run cut into calls."""
-    a, b = engine(dense, 2), engine(dense, 2)
+@pytest.mark.parametrize("fire", [False, True])
+def test_two_threads_repeat_their_bits(dense, fire):
+    """Two runs on two threads give the same bits, and so does the run cut into calls
+    (plain damped MD and FIRE)."""
+    a, b = engine(dense, 2, fire=fire), engine(dense, 2, fire=fire)
     a.run(300)
     for _ in range(3):
         b.run(100)
-    assert a.n_rebuilds > 1
+    assert a.n_rebuilds > 1 or fire  # (FIRE quenches the motion: no rebuild)
     assert_same(a, b)
 
 
 @TWO
-def test_two_threads_agree_with_one_to_rounding(dense):
+@pytest.mark.parametrize("fire", [False, True])
+def test_two_threads_agree_with_one_to_rounding(dense, fire):
     """Two threads against one after 100 steps.  The parts sum each grain's force and the
     stress in another grouping: differences of an ulp or so (1e-16 relative) per step, which
     the dynamics of a dense packing carries and amplifies over 100 steps to ~1e-15 of ⟨d⟩
-    in the positions (measured: a few 1e-16); the bound is 1e-12 ⟨d⟩, far below any
-    physical difference (a dropped or doubled contact force moves grains by ~1e-9 ⟨d⟩ in
-    one step).  The integers (the pair list, the contact counts) are the same."""
-    a, b = engine(dense, 1), engine(dense, 2)
+    in the positions (measured: 9e-16 ⟨d⟩ after 100 steps, 1e-14 after 400, 2e-12 after
+    2000: the chaotic growth of a dense packing); the bound 1e-12 ⟨d⟩ leaves a factor 1000
+    and is far below any physical difference (a dropped or doubled contact force moves
+    grains by ~1e-9 ⟨d⟩ in one step).  Net forces agree to ~1e-12 of the mean contact force
+    (bound 1e-9).  Under FIRE the growth is faster (the step grows to 4 times the MD step,
+    the velocities are steered along the forces): a change of 1e-16 in the fractional
+    positions of one thread's run grows to 4e-10 ⟨d⟩ in the same 100 steps, and two threads
+    differ by 5e-11 ⟨d⟩ (the overlaps, ~1e-3 ⟨d⟩, and the forces then by ~1e-7 relative);
+    bounds 1e-8 ⟨d⟩ and 1e-5 of the mean contact force.  The integers (the pair list, the
+    contact counts) and FIRE's step and counters are the same."""
+    a, b = engine(dense, 1, fire=fire), engine(dense, 2, fire=fire)
     a.run(100)
     b.run(100)
     d = a.mean_diameter
-    assert np.abs(b.positions() - a.positions()).max() <= 1e-12 * d
-    np.testing.assert_allclose(b.H, a.H, rtol=1e-13, atol=0)
-    fscale = np.abs(a.F).max()
-    assert np.abs(b.F - a.F).max() <= 1e-9 * fscale
-    np.testing.assert_allclose(b.stress(), a.stress(), rtol=1e-10, atol=1e-10 * np.abs(a.stress()).max())
+    tol = 1e-8 if fire else 1e-12
+    assert np.abs(b.positions() - a.positions()).max() <= tol * d
+    np.testing.assert_allclose(b.H, a.H, rtol=tol, atol=0)
+    fscale = a.out[layout.O_SUMFN] / a.out[layout.O_NC]
+    assert np.abs(b.F - a.F).max() <= (1e-5 if fire else 1e-9) * fscale
+    np.testing.assert_allclose(b.stress(), a.stress(), rtol=100 * tol, atol=100 * tol * np.abs(a.stress()).max())
     for name in ("pi", "pj", "pk", "cnt"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    assert not np.array_equal(a.s, b.s) or np.array_equal(a.F, b.F)  # (agreement, not identity, is claimed)
+    np.testing.assert_array_equal(a.dyn, b.dyn)  # FIRE's steps and counters alike
 
 
 @TWO

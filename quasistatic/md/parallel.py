@@ -15,8 +15,10 @@ one thread the sums are grouped differently, so the results agree to rounding on
   shared evenly, and the grains a part touches are roughly its own slab of the cell-sorted
   grains).  Each range is the serial loop :func:`~quasistatic.md.forces.pair_forces` on the
   slices of the pair arrays.  Part 0 adds its forces into F, T; part t > 0 into its own
-  buffer, added into F, T (and zeroed again) by a pass over the grains in the order of the
-  parts.  Contact counts and the sums of ``out`` per range, combined in range order.
+  buffer, added into F, T (and zeroed again) in the order of the parts by the next pass over
+  the grains (the kick of the next step, or :func:`reduce_par` at the end of a call: three
+  parallel regions a step, not four).  Contact counts and the sums of ``out`` per range,
+  combined in range order.
 * Grains (kick with the kinetic sums, FIRE's sums and mixing, drift with the largest
   displacement): K contiguous slices of the grains, partial sums combined in slice order
   (a maximum is exact anyway).
@@ -95,11 +97,12 @@ def pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
                     FB, TB, CB, OB, blk, idx, acc):
     """:func:`~quasistatic.md.forces.pair_forces` in K parts (module docstring).
 
-    F, T must hold zeros (or the forces to add to) on entry, FB, TB zeros (left so).
-    ``update``, ``full`` literal constants as for the serial loop.
+    F, T, FB, TB must hold zeros on entry.  Leaves part 0's forces in F, T and part t's in
+    FB[t − 1], TB[t − 1], the contact counts per range in CB (with ``full``): the caller
+    sums them (:func:`reduce_par`, or the next kick).  ``update``, ``full`` literal
+    constants as for the serial loop.
     """
     k = blk.shape[0]
-    n = s.shape[0]
     nf = min(max(nfirst, 0), npair)
     for t in prange(k):
         for r in range(2):
@@ -116,7 +119,24 @@ def pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
                 pair_forces(s, v, w, rad, mass, H, L, pi[p0:p1], pj[p0:p1], pk[p0:p1], ft[p0:p1], nold[p0:p1],
                             hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, update, full, FB[t - 1],
                             TB[t - 1], CB[q], OB[q], blk[t], idx[t], acc[t])
-    # the parts' forces into F, T, in part order; the buffers zeroed for the next call
+    for e in range(N_ACC):
+        if e == O_HMAX:
+            x = 0.0
+            for q in range(2 * k):
+                x = max(x, OB[q, e])
+        else:
+            x = OB[0, e]
+            for q in range(1, 2 * k):
+                x += OB[q, e]
+        out[e] = x
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", parallel=True)
+def reduce_par(F, T, cnt, FB, TB, CB, full):
+    """F, T += the parts' buffers, in part order (the buffers zeroed); with ``full`` the
+    contact counts of the ranges into ``cnt``."""
+    k = CB.shape[0] // 2
+    n = F.shape[0]
     for t in prange(k):
         i0, i1 = _slice(n, t, k)
         for i in range(i0, i1):
@@ -131,16 +151,6 @@ def pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
                 for q in range(2 * k):
                     c += CB[q, i]
                 cnt[i] = c
-    for e in range(N_ACC):
-        if e == O_HMAX:
-            x = 0.0
-            for q in range(2 * k):
-                x = max(x, OB[q, e])
-        else:
-            x = OB[0, e]
-            for q in range(1, 2 * k):
-                x += OB[q, e]
-        out[e] = x
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -157,11 +167,13 @@ def compute_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npa
     else:
         pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair, nfirst, law, c1, c2, c3, mu,
                         zeta, dt, 0, 1, F, T, cnt, out, FB, TB, CB, OB, blk, idx, acc)
+    reduce_par(F, T, cnt, FB, TB, CB, 1)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", parallel=True)
-def kick_par(v, w, F, T, mass, inertia, invm, invi, dt, out, part):
-    """:func:`~quasistatic.md.integrate.kick` over K slices of the grains."""
+def kick_par(v, w, F, T, FB, TB, mass, inertia, invm, invi, dt, out, part):
+    """:func:`~quasistatic.md.integrate.kick` over K slices of the grains, the parts' force
+    buffers first added into F, T as :func:`reduce_par` does (F, T and the buffers zeroed)."""
     k = part.shape[0]
     n = v.shape[0]
     for t in prange(k):
@@ -169,6 +181,12 @@ def kick_par(v, w, F, T, mass, inertia, invm, invi, dt, out, part):
         k00 = k01 = k02 = k11 = k12 = k22 = 0.0
         ek = 0.0
         for i in range(i0, i1):
+            for u in range(FB.shape[0]):
+                for a in range(3):
+                    F[i, a] += FB[u, i, a]
+                    T[i, a] += TB[u, i, a]
+                    FB[u, i, a] = 0.0
+                    TB[u, i, a] = 0.0
             im = dt * invm[i]
             ii = dt * invi[i]
             vx = v[i, 0] + F[i, 0] * im
@@ -294,7 +312,9 @@ def run_steps_par(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, F
                   pi, pj, pk, ft, nold, hold, npair, nfirst, cnt, par, ipar, dyn, out,
                   FB, TB, CB, OB, blk, idx, acc, part):
     """:func:`~quasistatic.md.integrate.run_steps` with the passes over grains and pairs in
-    K parts (the same step, line for line; the scratch of :func:`buffers`)."""
+    K parts (the same step, line for line; the scratch of :func:`buffers`).  Three parallel
+    regions a step: the kick (which first sums the parts' forces of the last step), the
+    drift, the pairs; FIRE adds three.  On return F, T hold the whole forces."""
     n = s.shape[0]
     law = ipar[I_LAW]
     skin = par[P_SKIN]
@@ -309,6 +329,8 @@ def run_steps_par(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, F
         full = step == nsteps - 1
         dt = dyn[D_DT]
         if ipar[I_FIRE]:
+            if step > 0:  # FIRE reads the whole forces: the parts' of the last step summed
+                reduce_par(F, T, cnt, FB, TB, CB, 0)
             pw, vv, ff = fire_sums_par(v, w, F, T, mass, inertia, invm, invi, part)
             out[O_POWER] = pw
             if pw > 0.0:
@@ -328,7 +350,7 @@ def run_steps_par(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, F
                         v[i, a] = 0.0
                         w[i, a] = 0.0
             dt = dyn[D_DT]
-        kick_par(v, w, F, T, mass, inertia, invm, invi, dt, out, part)
+        kick_par(v, w, F, T, FB, TB, mass, inertia, invm, invi, dt, out, part)
         control_rates(out, par, ipar, L)
         for a in range(3):
             g = 1.0 + L[a, a] * dt
@@ -348,7 +370,7 @@ def run_steps_par(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, F
                     x -= 1.0
                 e2 += x * x
         if 2.0 * math.sqrt(dmax2) + math.sqrt(e2) * rcut >= skin:
-            dyn[D_REBUILD] = 1.0
+            dyn[D_REBUILD] = 1.0  # (the kick left F, T and the buffers zero)
             return step + 1
         c1, c2, c3, mu, zeta = par[P_C1], par[P_C2], par[P_C3], par[P_MU], par[P_ZETA]
         if full:
@@ -357,4 +379,7 @@ def run_steps_par(nsteps, s, v, w, F, T, rad, mass, inertia, H, Hinv, L, sref, F
         else:
             pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair, nfirst, law, c1, c2, c3,
                             mu, zeta, dt, 1, 0, F, T, cnt, out, FB, TB, CB, OB, blk, idx, acc)
+    # the forces at the new positions whole (the next kick would have summed the parts)
+    if nsteps > 0:
+        reduce_par(F, T, cnt, FB, TB, CB, 1)
     return nsteps
