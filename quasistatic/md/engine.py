@@ -3,7 +3,8 @@
 :class:`Engine` owns the mutable state (fractional positions, peculiar velocities, spins,
 the cell, the neighbour list with the tangential springs) and calls the numba kernels of
 :mod:`~quasistatic.md.neighbours`, :mod:`~quasistatic.md.forces` and
-:mod:`~quasistatic.md.integrate` on it (array layout: :mod:`quasistatic.md.layout`).  It
+:mod:`~quasistatic.md.integrate` on it (array layout: :mod:`quasistatic.md.layout`), or
+their K-part variants of :mod:`~quasistatic.md.parallel` when asked for K > 1 threads.  It
 knows nothing of protocols: those live in :mod:`quasistatic.md.protocol`.  Conventions:
 docs/md.md.
 """

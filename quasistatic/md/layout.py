@@ -85,3 +85,8 @@ BLOCK = 64
  B_TX, B_TY, B_TZ, B_QX, B_QY, B_QZ, B_HP,  # inputs; outputs:
  B_FX, B_FY, B_FZ, B_CX, B_CY, B_CZ, B_LI, B_LJ, B_NX, B_NY, B_NZ, B_H) = range(36)
 N_BLOCK_ROWS = 36
+
+# ---------------------------------------------------------------- scratch of the K-part kernels
+#: partial sums per grain slice (:mod:`quasistatic.md.parallel`): the 7 kinetic sums, FIRE's 3, or
+#: the largest displacement
+N_PART = 8

@@ -46,6 +46,7 @@ from .layout import (
     I_LAW,
     N_ACC,
     N_BLOCK_ROWS,
+    N_PART,
     O_EKIN,
     O_HMAX,
     O_POWER,
@@ -66,9 +67,6 @@ from .layout import (
     P_VOL,
     P_ZETA,
 )
-
-#: partial sums per grain slice: 7 kinetic sums, or FIRE's 3, or the largest displacement
-N_PART = 8
 
 
 @njit(cache=True)
