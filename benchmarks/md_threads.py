@@ -135,18 +135,20 @@ def run_lammps(pack, ranks: int, seconds: float) -> dict:
 
 
 def report(runs, machine=None) -> dict:
-    """Table of medians per (N, code, threads) from the run records."""
+    """Table of medians per (session, N, code, threads) from the run records (a session: one
+    invocation of this script, named by its start time)."""
     rows = {}
     for r in runs:
-        key = (r["n"], r["code"], r["threads"])
+        key = (r.get("session", ""), r["n"], r["code"], r["threads"])
         rows.setdefault(key, []).append(r)
     table = []
-    for (n, code, k), rs in sorted(rows.items()):
+    for (session, n, code, k), rs in sorted(rows.items()):
         wall = [r["wall_us"] for r in rs]
-        one = rows.get((n, code, 1))
+        one = rows.get((session, n, code, 1))
         ratio = (float(np.median(wall)) / float(np.median([r["wall_us"] for r in one]))) if one else None
         digests = sorted({r.get("digest") for r in rs if r.get("digest")})
-        table.append({"n": n, "code": code, "threads": k, "repeats": len(rs), "wall_us_median": float(np.median(wall)),
+        table.append({"session": session, "n": n, "code": code, "threads": k, "repeats": len(rs),
+                      "wall_us_median": float(np.median(wall)),
                       "wall_us_min": float(np.min(wall)), "cpu_us_median": float(np.median([r["cpu_us"] for r in rs])),
                       "ratio_to_one": ratio, "digests": digests,
                       "load_start": min(r["load_start"] for r in rs), "load_end": max(r["load_end"] for r in rs)})
@@ -161,19 +163,21 @@ def report(runs, machine=None) -> dict:
              "pressure control), 4000 direct, 16 000 = 2000·2³, 64 000 = 1000·4³ tiled; fresh process per run, "
              "thread counts alternating, median (min) over the repeats; load average (1 min) at the start and "
              "end of each size's runs.", "",
-             "| N | code | threads | repeats | wall µs median | min | CPU µs | wall / one thread | load start–end |"
-             " same bits |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| session | N | code | threads | repeats | wall µs median | min | CPU µs | wall / one thread |"
+             " load start–end | same bits |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         ratio = f"{t['ratio_to_one']:.3f}" if t["ratio_to_one"] is not None else ""
         same = "yes" if len(t["digests"]) == 1 else ("" if not t["digests"] else f"no ({len(t['digests'])})")
-        lines.append(f"| {t['n']} | {t['code']} | {t['threads']} | {t['repeats']} | {t['wall_us_median']:.4f} | "
+        lines.append(f"| {t['session']} | {t['n']} | {t['code']} | {t['threads']} | {t['repeats']} | "
+                     f"{t['wall_us_median']:.4f} | "
                      f"{t['wall_us_min']:.4f} | {t['cpu_us_median']:.4f} | {ratio} | {t['load_start']:.2f}–"
                      f"{t['load_end']:.2f} | {same} |")
-    ref = {(t["n"], t["threads"]): t["digests"] for t in table if t["code"] == "reference"}
+    ref = {(t["session"], t["n"]): t["digests"] for t in table if t["code"] == "reference"}
     for t in table:
-        if t["code"] == "quasistatic" and t["threads"] == 1 and (t["n"], 1) in ref:
-            lines.append(f"\nN = {t['n']}: one thread gives the same bits as the reference tree: "
-                         f"{'yes' if t['digests'] == ref[(t['n'], 1)] else 'NO'} ({', '.join(t['digests'])}).")
+        if t["code"] == "quasistatic" and t["threads"] == 1 and (t["session"], t["n"]) in ref:
+            same = t["digests"] == ref[(t["session"], t["n"])]
+            lines.append(f"\n{t['session']}, N = {t['n']}: one thread gives the same bits as the reference tree: "
+                         f"{'yes' if same else 'NO'} ({', '.join(t['digests'])}).")
     m = rec["machine"]
     lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, NumPy {m['numpy']}, numba "
               f"{m['numba']}, quasistatic {m['quasistatic']}; {rec['date']}."]
@@ -202,7 +206,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=3.0, help="about this long per timing on one thread")
     ap.add_argument("--reference", default=None, help="a source tree of quasistatic (folder holding quasistatic/)")
     ap.add_argument("--lammps", action="store_true")
-    ap.add_argument("--report", action="store_true")
+    ap.add_argument("--report", action="store_true", help="the table of all the runs recorded, then stop")
+    ap.add_argument("--all-sessions", action="store_true", help="the table of all recorded runs after this one's")
     args = ap.parse_args(argv)
     log = RESULTS / "md_threads_runs.jsonl"
     if args.report:
@@ -211,6 +216,7 @@ def main(argv=None) -> int:
     sizes = [int(x) for x in args.sizes.split(",")]
     ks = [int(x) for x in args.threads.split(",")]
     runs = []
+    session = time.strftime("%Y-%m-%d %H:%M", time.gmtime())
     for n in sizes:
         pack = make(n)
         path = packing_path(n) if RECIPES[n][0] != "direct" else \
@@ -224,7 +230,7 @@ def main(argv=None) -> int:
             for code, k, src in codes:
                 la = os.getloadavg()[0]
                 r = run_worker(path, k, args.seconds, src)
-                r.update(code=code, load_start=la, load_end=os.getloadavg()[0], repeat=rep)
+                r.update(code=code, load_start=la, load_end=os.getloadavg()[0], repeat=rep, session=session)
                 mine.append(r)
                 print(f"  N = {n} [{rep + 1}/{args.repeats}] {code} {k} thread(s): {r['wall_us']:.4f} µs wall, "
                       f"{r['cpu_us']:.4f} CPU, {r['steps']} steps, digest {r['digest']} (load {la:.2f})", flush=True)
@@ -237,7 +243,7 @@ def main(argv=None) -> int:
                         print(f"  LAMMPS on {ranks} ranks failed: {str(exc)[:300]}")
                         continue
                     r.update(code="LAMMPS hertz-history (MPI ranks)", threads=r.pop("ranks"), load_start=la,
-                             load_end=os.getloadavg()[0], repeat=rep)
+                             load_end=os.getloadavg()[0], repeat=rep, session=session)
                     mine.append(r)
                     print(f"  N = {n} [{rep + 1}/{args.repeats}] LAMMPS {r['threads']} rank(s): "
                           f"{r['wall_us']:.4f} µs wall (load {la:.2f})", flush=True)
@@ -247,6 +253,8 @@ def main(argv=None) -> int:
             for r in mine:
                 f.write(json.dumps(r) + "\n")
         runs += mine
+    if args.all_sessions:
+        runs = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
     write(report(runs))
     return 0
 

@@ -97,8 +97,8 @@ def pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
 
     F, T, FB, TB must hold zeros on entry.  Leaves part 0's forces in F, T and part t's in
     FB[t − 1], TB[t − 1], the contact counts per range in CB (with ``full``): the caller
-    sums them (:func:`reduce_par`, or the next kick).  ``update``, ``full`` literal
-    constants as for the serial loop.
+    sums them (:func:`reduce_par`, or the next kick).  ``update``, ``full`` as for the serial
+    loop (``update = 0`` counts the contacts whatever ``full``).
     """
     k = blk.shape[0]
     nf = min(max(nfirst, 0), npair)
@@ -109,14 +109,23 @@ def pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
             p0 = _cut(a, b, t, k)
             p1 = _cut(a, b, t + 1, k) if t + 1 < k else b
             q = 2 * t + r
-            if t == 0:
+            Ft = F if t == 0 else FB[t - 1]
+            Tt = T if t == 0 else TB[t - 1]
+            # the flags as literal constants at each call (inside the parallel loop they are
+            # plain integers): numba then compiles the serial loop with the unused branches
+            # removed and the contact law vectorised, as when run_steps calls it
+            if update and full:
                 pair_forces(s, v, w, rad, mass, H, L, pi[p0:p1], pj[p0:p1], pk[p0:p1], ft[p0:p1], nold[p0:p1],
-                            hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, update, full, F, T, CB[q],
-                            OB[q], blk[t], idx[t], acc[t])
-            else:
+                            hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, 1, 1, Ft, Tt, CB[q], OB[q],
+                            blk[t], idx[t], acc[t])
+            elif update:
                 pair_forces(s, v, w, rad, mass, H, L, pi[p0:p1], pj[p0:p1], pk[p0:p1], ft[p0:p1], nold[p0:p1],
-                            hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, update, full, FB[t - 1],
-                            TB[t - 1], CB[q], OB[q], blk[t], idx[t], acc[t])
+                            hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, 1, 0, Ft, Tt, CB[q], OB[q],
+                            blk[t], idx[t], acc[t])
+            else:  # a static evaluation (always with the counts)
+                pair_forces(s, v, w, rad, mass, H, L, pi[p0:p1], pj[p0:p1], pk[p0:p1], ft[p0:p1], nold[p0:p1],
+                            hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, 0, 1, Ft, Tt, CB[q], OB[q],
+                            blk[t], idx[t], acc[t])
     for e in range(N_ACC):
         if e == O_HMAX:
             x = 0.0
