@@ -45,6 +45,7 @@ import md_step  # noqa: E402
 
 RESULTS = HERE / "results"
 PRESSURE = 3e7
+BURSTS = 15
 RECIPES = {4000: ("direct",), 16000: ("tile", 2000, (2, 2, 2)), 64000: ("tile", 1000, (4, 4, 4))}
 
 
@@ -73,6 +74,17 @@ def digest(eng) -> str:
     return h.hexdigest()[:16]
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(all, stolen) clock ticks of the machine so far (/proc/stat; (0, 0) elsewhere): the
+    share of time the hypervisor gave to other machines."""
+    try:
+        with open("/proc/stat") as f:
+            x = [int(v) for v in f.readline().split()[1:]]
+        return sum(x[:8]), x[7]
+    except (OSError, IndexError, ValueError):
+        return 0, 0
+
+
 def worker(argv) -> int:
     """``md_threads.py --worker PACK THREADS SECONDS``: one timing, JSON on stdout."""
     import md_lammps
@@ -93,13 +105,25 @@ def worker(argv) -> int:
     # steps: about `seconds` at 0.15 µs per grain-step on one thread (the same for all K)
     steps = max(100, int(round(seconds / (0.15e-6 * eng.n), -2)))
     nb = eng.n_rebuilds
+    t0 = cpu_ticks()
     w, c = time.perf_counter(), time.process_time()
     eng.run(steps)
     wall, cpu = time.perf_counter() - w, time.process_time() - c
+    t1 = cpu_ticks()
+    steal = (t1[1] - t0[1]) / max(1, t1[0] - t0[0])
+    state = digest(eng)
+    # then short bursts of 20 steps, the fastest kept: what the step costs while both cores
+    # happen to be free (on a shared machine the whole timing above rarely has them)
+    bursts = []
+    for _ in range(BURSTS):
+        b = time.perf_counter()
+        eng.run(20)
+        bursts.append(time.perf_counter() - b)
     import quasistatic
 
     print(json.dumps({"n": eng.n, "threads": threads, "steps": steps, "wall_us": wall / (eng.n * steps) * 1e6,
-                      "cpu_us": cpu / (eng.n * steps) * 1e6, "rebuilds": eng.n_rebuilds - nb, "digest": digest(eng),
+                      "cpu_us": cpu / (eng.n * steps) * 1e6, "rebuilds": eng.n_rebuilds - nb, "digest": state,
+                      "burst_us": min(bursts) / (eng.n * 20) * 1e6, "steal": steal,
                       "source": str(Path(quasistatic.__file__).resolve().parent)}))
     return 0
 
@@ -147,10 +171,15 @@ def report(runs, machine=None) -> dict:
         one = rows.get((session, n, code, 1))
         ratio = (float(np.median(wall)) / float(np.median([r["wall_us"] for r in one]))) if one else None
         digests = sorted({r.get("digest") for r in rs if r.get("digest")})
+        burst = [r["burst_us"] for r in rs if "burst_us" in r]
+        burst_one = [r["burst_us"] for r in one or [] if "burst_us" in r]
+        burst_ratio = min(burst) / min(burst_one) if burst and burst_one else None
         table.append({"session": session, "n": n, "code": code, "threads": k, "repeats": len(rs),
                       "wall_us_median": float(np.median(wall)),
                       "wall_us_min": float(np.min(wall)), "cpu_us_median": float(np.median([r["cpu_us"] for r in rs])),
-                      "ratio_to_one": ratio, "digests": digests,
+                      "ratio_to_one": ratio, "digests": digests, "burst_us_min": min(burst) if burst else None,
+                      "burst_ratio_to_one": burst_ratio,
+                      "steal_max": max((r["steal"] for r in rs if "steal" in r), default=None),
                       "load_start": min(r["load_start"] for r in rs), "load_end": max(r["load_end"] for r in rs)})
     rec = {"benchmark": "md_threads", "pressure": PRESSURE, "recipes": {str(k): v for k, v in RECIPES.items()},
            "table": table, "machine": machine or md_step.machine(),
@@ -163,15 +192,23 @@ def report(runs, machine=None) -> dict:
              "pressure control), 4000 direct, 16 000 = 2000·2³, 64 000 = 1000·4³ tiled; fresh process per run, "
              "thread counts alternating, median (min) over the repeats; load average (1 min) at the start and "
              "end of each size's runs.", "",
+             "Best burst: the fastest of 15 bursts of 20 steps after each timing, the least over the repeats "
+             "(what the step costs while both cores happen to be free).  Steal: the largest share of the "
+             "machine's CPU time the hypervisor gave elsewhere during a timing (/proc/stat).", "",
              "| session | N | code | threads | repeats | wall µs median | min | CPU µs | wall / one thread |"
-             " load start–end | same bits |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             " best burst µs | burst / one thread | load start–end | steal | same bits |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         ratio = f"{t['ratio_to_one']:.3f}" if t["ratio_to_one"] is not None else ""
         same = "yes" if len(t["digests"]) == 1 else ("" if not t["digests"] else f"no ({len(t['digests'])})")
+        burst = f"{t['burst_us_min']:.4f}" if t["burst_us_min"] is not None else ""
+        bratio = f"{t['burst_ratio_to_one']:.3f}" if t["burst_ratio_to_one"] is not None else ""
+        steal = f"{100 * t['steal_max']:.0f} %" if t.get("steal_max") is not None else ""
         lines.append(f"| {t['session']} | {t['n']} | {t['code']} | {t['threads']} | {t['repeats']} | "
                      f"{t['wall_us_median']:.4f} | "
-                     f"{t['wall_us_min']:.4f} | {t['cpu_us_median']:.4f} | {ratio} | {t['load_start']:.2f}–"
-                     f"{t['load_end']:.2f} | {same} |")
+                     f"{t['wall_us_min']:.4f} | {t['cpu_us_median']:.4f} | {ratio} | {burst} | {bratio} | "
+                     f"{t['load_start']:.2f}–"
+                     f"{t['load_end']:.2f} | {steal} | {same} |")
     ref = {(t["session"], t["n"]): t["digests"] for t in table if t["code"] == "reference"}
     for t in table:
         if t["code"] == "quasistatic" and t["threads"] == 1 and (t["session"], t["n"]) in ref:
