@@ -113,7 +113,7 @@ def pair_forces_par(s, v, w, rad, mass, H, L, pi, pj, pk, ft, nold, hold, npair,
             Tt = T if t == 0 else TB[t - 1]
             # the flags as literal constants at each call (inside the parallel loop they are
             # plain integers): numba then compiles the serial loop with the unused branches
-            # removed and the contact law vectorised, as when run_steps calls it
+            # removed, as when run_steps calls it (with the flags as variables: 2x slower)
             if update and full:
                 pair_forces(s, v, w, rad, mass, H, L, pi[p0:p1], pj[p0:p1], pk[p0:p1], ft[p0:p1], nold[p0:p1],
                             hold[p0:p1], p1 - p0, law, c1, c2, c3, mu, zeta, dt, 1, 1, Ft, Tt, CB[q], OB[q],
