@@ -12,23 +12,26 @@ rows are split between numba's threads.
 Deterministic: each row is computed by one thread, with the same operations in the same
 order as SciPy's ``csr_matvecs`` (each row's products summed in stored order), so the
 results are identical bit for bit for any thread count, and identical to the NumPy/SciPy
-path taken by arrays below NUMBA_MIN_SIZE entries and when numba (extra ``md``) is not
-installed.  Arrays: float64, C-contiguous;
+path taken by arrays below NUMBA_MIN_SIZE entries in a process without numba loaded, and
+when numba (extra ``md``) is not installed.  Arrays: float64, C-contiguous;
 ``a`` a ``scipy.sparse.csr_matrix`` with sorted or unsorted indices (order as stored).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import sys
 
 import numpy as np
 
 __all__ = ["HAVE_NUMBA", "NUMBA_MIN_SIZE", "axpy", "chebyshev_step", "spmm", "xpby"]
 
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
-#: Arrays (n, k) with fewer entries than this go through NumPy/SciPy (the same results): for
-#: them a fresh array costs little, the threads gain nothing, and numba's import and cache
-#: load (about a second) would double the time of a small solve.
+#: Arrays (n, k) with fewer entries than this go through NumPy/SciPy (the same results) unless
+#: numba is imported already (by the MD engine, a study, a report): for a small solve in a
+#: fresh process numba's import and the kernels' cache load (about 1.4 s) cost more than the
+#: kernels save (N = 4000, benchmarks/results/solve_stages.md: 0.59 → 0.42 CPU s for a state
+#: A, 1.44 → 1.07 for a D).
 NUMBA_MIN_SIZE = 1_000_000
 
 _K = None  # the compiled kernels, loaded at the first large call
@@ -42,7 +45,7 @@ def _kernels():
 
 
 def _fast(size: int) -> bool:
-    return HAVE_NUMBA and size >= NUMBA_MIN_SIZE
+    return HAVE_NUMBA and (size >= NUMBA_MIN_SIZE or "numba" in sys.modules)
 
 
 def spmm(a, x: np.ndarray, out: np.ndarray, y: np.ndarray | None = None, sign: int = 0) -> np.ndarray:

@@ -94,3 +94,26 @@ def test_the_fallback_without_numba_gives_the_same_solve(monkeypatch):
     x2, it2 = linalg.pcg(lap, b, m2, 1e-10, 500)
     assert it1 == it2 and np.array_equal(x1, x2)
     assert np.linalg.norm(lap @ x1 - b) <= 1e-10 * np.linalg.norm(b) * 1.0001
+
+
+def test_small_arrays_use_the_kernels_only_once_numba_is_loaded(monkeypatch):
+    """Below NUMBA_MIN_SIZE the kernels run only in a process that has numba already (the
+    choice never changes a result, only what a small solve pays for the import)."""
+    import sys
+
+    calls = []
+
+    class Spy:
+        def spmmk(self, *args):
+            calls.append(args)
+
+    monkeypatch.setattr(sk, "NUMBA_MIN_SIZE", 10**9)
+    monkeypatch.setattr(sk, "HAVE_NUMBA", True)
+    monkeypatch.setattr(sk, "_kernels", Spy)
+    a, x, out = _matrix(), np.ones((250, 2)), np.empty((300, 2))
+    monkeypatch.delitem(sys.modules, "numba", raising=False)
+    sk.spmm(a, x, out)
+    assert calls == [] and np.array_equal(out, a @ x)
+    monkeypatch.setitem(sys.modules, "numba", object())
+    sk.spmm(a, x, out)
+    assert len(calls) == 1
