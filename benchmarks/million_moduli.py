@@ -109,6 +109,13 @@ def run_cli(args) -> int:
         t0 = time.process_time()
         io.save(tiled, base.tiled(times))
         print(f"wrote {tiled} in {time.process_time() - t0:.1f} CPU s", flush=True)
+    else:  # kept only if it is this tiling: the same grains, cell and forces repeated
+        kept, want = io.load(tiled), base.tiled(times)
+        same = kept.n == want.n and np.array_equal(kept.positions, want.positions) and np.array_equal(
+            kept.box.matrix, want.box.matrix)
+        if not same:
+            sys.exit(f"{tiled}: exists and is not {args.file} [{args.index}] tiled {args.times}; remove it or give "
+                     "another path")
     load0 = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()

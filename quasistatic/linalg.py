@@ -445,9 +445,6 @@ class _Level:
     da: sp.csr_matrix | None  # D⁻¹A (inside A's block pattern: same nnz as A); None: applied as D⁻¹(A x)
     lmax: float  # upper end of the smoothed spectrum of D⁻¹A
 
-    def apply_da(self, x: np.ndarray) -> np.ndarray:
-        return self.da @ x if self.da is not None else self.dinv @ (self.a @ x)
-
 
 class Multigrid:
     """Symmetric V-cycle of smoothed aggregation: ``m @ r`` ≈ A⁻¹ r, r (n,) or (n, k).
@@ -456,7 +453,9 @@ class Multigrid:
     and post-smoothing are the same Chebyshev polynomial, so the cycle is a symmetric
     positive definite operator: a preconditioner for conjugate gradients.  The smoother
     iterates on the preconditioned residual z = D⁻¹(b − A x) with D⁻¹A formed once: one
-    sparse product per degree instead of two.
+    sparse product per degree instead of two (above AMG_STORED_DA_MAX_NNZ, two).  The cycle's
+    work arrays are kept in the object and reused: one Multigrid serves one solve at a time
+    (not two threads at once).
     """
 
     def __init__(self, levels: list, coarse: np.ndarray, degree: int = AMG_DEGREE, ratio: float = AMG_RATIO):
